@@ -1,0 +1,1 @@
+"""An example third-party autobiopsy plugin: a contour-based lesion detector."""

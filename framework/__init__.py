@@ -1,0 +1,47 @@
+"""autobiopsy: a plugin framework for autonomous ultrasound-guided robotic needle placement.
+
+Public API::
+
+    import autobiopsy
+    det = autobiopsy.create("detector", "cht-cir", delta_px=4)
+    profile = autobiopsy.load_profile("profiles/sim-impedance.yaml")
+    report = autobiopsy.run(profile, out_dir="runs/demo")
+
+Plugins implement hooks marked with :data:`hookimpl` (see :mod:`autobiopsy.hookspecs`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from autobiopsy.hookspecs import hookimpl
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from autobiopsy.model import TrialReport
+    from autobiopsy.profiles import Profile
+
+__version__ = "0.1.0"
+__all__ = ["__version__", "create", "hookimpl", "load_profile", "run"]
+
+
+def create(kind: str, name: str, **params: Any) -> Any:
+    """A configured component of ``kind`` (a profile slot: ``detector``, ``arm``, ...)."""
+    from autobiopsy.components import create as _create
+
+    return _create(kind, name, **params)
+
+
+def load_profile(path: str | Path) -> Profile:
+    """Load, merge (``extends:``) and validate a YAML profile; raises ``ConfigError``."""
+    from autobiopsy.profiles import load_profile as _load
+
+    return _load(path)
+
+
+def run(profile: Profile | str | Path, out_dir: str | Path | None = None) -> TrialReport:
+    """Run the workflow of ``profile`` and return its report (also written to the run folder)."""
+    from autobiopsy.engine import run as _run
+
+    return _run(profile, out_dir=out_dir)

@@ -1,0 +1,106 @@
+"""Typed numpy arrays inside pydantic models.
+
+A field declared as ``Annotated[np.ndarray, ArraySpec((None, 3), "float64")]`` accepts any
+array-like (list, tuple, ndarray) that converts to that shape and dtype, stores a numpy array
+and serialises to nested lists in JSON. ``None`` in a shape means "any length".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import GetCoreSchemaHandler, GetJsonSchemaHandler
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import core_schema
+
+__all__ = [
+    "Array",
+    "ArraySpec",
+    "Image8",
+    "Mat3",
+    "Mat4",
+    "Points2",
+    "Points3",
+    "Vec2",
+    "Vec3",
+]
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    """Shape and dtype constraint for a numpy array field.
+
+    Attributes:
+        shape: expected shape; ``None`` entries match any length.
+        dtype: numpy dtype name the value is converted to (``"float64"``, ``"uint8"``, ...).
+    """
+
+    shape: tuple[int | None, ...]
+    dtype: str
+
+    def validate(self, value: Any) -> np.ndarray:
+        """Convert ``value`` to an array of this spec, or raise ``ValueError``."""
+        if isinstance(value, np.ndarray) and value.dtype == np.dtype(self.dtype):
+            arr = value
+        else:
+            try:
+                raw = np.asarray(value)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"not convertible to an array: {exc}") from exc
+            if raw.dtype == object:
+                raise ValueError("ragged or non-numeric array")
+            target = np.dtype(self.dtype)
+            if target.kind in "iu" and raw.dtype.kind == "f":
+                if not np.all(np.isfinite(raw)) or not np.all(raw == np.round(raw)):
+                    raise ValueError(f"expected integer values for dtype {self.dtype}")
+            try:
+                arr = raw.astype(target, copy=False)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"cannot convert to {self.dtype}: {exc}") from exc
+        if arr.ndim != len(self.shape) or any(
+            want is not None and got != want for got, want in zip(arr.shape, self.shape, strict=True)
+        ):
+            want_txt = "(" + ", ".join("N" if s is None else str(s) for s in self.shape) + ")"
+            raise ValueError(f"expected shape {want_txt}, got {tuple(arr.shape)}")
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            raise ValueError("array contains NaN or infinity")
+        return arr
+
+    def __get_pydantic_core_schema__(
+        self, source: Any, handler: GetCoreSchemaHandler
+    ) -> core_schema.CoreSchema:
+        return core_schema.no_info_plain_validator_function(
+            self.validate,
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                lambda a: a.tolist(), when_used="json"
+            ),
+        )
+
+    def __get_pydantic_json_schema__(
+        self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler
+    ) -> JsonSchemaValue:
+        def nest(dims: tuple[int | None, ...]) -> dict[str, Any]:
+            if not dims:
+                return {"type": "integer" if np.dtype(self.dtype).kind in "iub" else "number"}
+            out: dict[str, Any] = {"type": "array", "items": nest(dims[1:])}
+            if dims[0] is not None:
+                out["minItems"] = out["maxItems"] = dims[0]
+            return out
+
+        return nest(self.shape)
+
+
+def Array(shape: tuple[int | None, ...], dtype: str = "float64") -> Any:  # noqa: N802
+    """Shorthand for ``Annotated[np.ndarray, ArraySpec(shape, dtype)]``."""
+    return Annotated[np.ndarray, ArraySpec(shape, dtype)]
+
+
+Vec2 = Annotated[np.ndarray, ArraySpec((2,), "float64")]
+Vec3 = Annotated[np.ndarray, ArraySpec((3,), "float64")]
+Mat3 = Annotated[np.ndarray, ArraySpec((3, 3), "float64")]
+Mat4 = Annotated[np.ndarray, ArraySpec((4, 4), "float64")]
+Points2 = Annotated[np.ndarray, ArraySpec((None, 2), "float64")]
+Points3 = Annotated[np.ndarray, ArraySpec((None, 3), "float64")]
+Image8 = Annotated[np.ndarray, ArraySpec((None, None), "uint8")]

@@ -1,0 +1,245 @@
+"""Component registry: discovery of plugins through pluggy and entry points, and creation of
+configured components.
+
+Kinds are the profile's slot names. Built-in plugins are registered through the same
+entry-point group (``autobiopsy.plugins``) as third-party ones. With
+``AUTOBIOPSY_DISABLE_PLUGIN_AUTOLOAD=1`` only the entry points of the ``autobiopsy``
+distribution itself are loaded; third-party plugins must then be registered explicitly
+(``Registry(plugins=[...])``), as pytest does with ``-p``.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata as md
+import logging
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import pluggy
+from pydantic import BaseModel, ValidationError
+
+from autobiopsy import devices, hookspecs, stages
+from autobiopsy.context import BuildContext
+from autobiopsy.errors import ConfigError, PluginError
+
+ENTRY_POINT_GROUP = "autobiopsy.plugins"
+DISABLE_ENV = "AUTOBIOPSY_DISABLE_PLUGIN_AUTOLOAD"
+DISTRIBUTION = "autobiopsy"
+
+log = logging.getLogger("autobiopsy.plugins")
+
+
+@dataclass(frozen=True)
+class KindInfo:
+    """A component kind: its profile section, base class and one-line purpose."""
+
+    name: str
+    section: str  # "devices", "stages" or "" for top-level (world)
+    base: type
+    summary: str
+
+
+KINDS: dict[str, KindInfo] = {
+    k.name: k
+    for k in [
+        KindInfo("world", "", devices.World, "shared simulated world (simulation only)"),
+        KindInfo("arm", "devices", devices.Arm, "robot arm with the tool on its flange"),
+        KindInfo("camera", "devices", devices.DepthCamera, "RGB-D camera"),
+        KindInfo("ultrasound", "devices", devices.UltrasoundSource, "B-mode image source"),
+        KindInfo("needle_driver", "devices", devices.NeedleDriver, "2-DOF needle guide"),
+        KindInfo("keypoints", "stages", stages.KeypointDetector, "landmarks in RGB-D"),
+        KindInfo("registration", "stages", stages.Registration, "atlas registration + ROI"),
+        KindInfo("planner", "stages", stages.ScanPlanner, "scan path over the ROI"),
+        KindInfo("controller", "stages", stages.Controller, "probe motion control"),
+        KindInfo("detector", "stages", stages.LesionDetector, "lesions in a US frame"),
+        KindInfo("clusterer", "stages", stages.Clusterer, "3-D points to lesions"),
+        KindInfo("needle_planner", "stages", stages.NeedlePlanner, "needle plan per lesion"),
+        KindInfo("evaluator", "stages", stages.Evaluator, "targeting error"),
+    ]
+}
+
+DEVICE_KINDS = [k for k, v in KINDS.items() if v.section == "devices"]
+STAGE_KINDS = [k for k, v in KINDS.items() if v.section == "stages"]
+
+Factory = Callable[[Any, BuildContext], Any]
+
+
+@dataclass(frozen=True)
+class ComponentSpec:
+    """What a plugin declares for one component.
+
+    Attributes:
+        kind: profile slot kind (a key of :data:`KINDS`).
+        name: unique within the kind, lowercase with dashes (``cht-cir``).
+        config: pydantic model of the parameters; should forbid unknown keys.
+        factory: ``factory(config, context)`` returning an instance of the kind's base class.
+        summary: one line for ``autobiopsy plugins``.
+    """
+
+    kind: str
+    name: str
+    config: type[BaseModel]
+    factory: Factory
+    summary: str = ""
+
+
+@dataclass(frozen=True)
+class Component:
+    """A registered component: its spec and where it came from."""
+
+    spec: ComponentSpec
+    plugin: str
+    distribution: str
+    version: str
+
+
+@dataclass
+class Registry:
+    """The plugin manager and the components its plugins declare.
+
+    Args:
+        plugins: extra plugin objects or modules to register (tests, scripts).
+        autoload: load entry points (honours ``AUTOBIOPSY_DISABLE_PLUGIN_AUTOLOAD``).
+        blocked: entry-point names not to load (like pytest's ``-p no:name``).
+    """
+
+    plugins: Iterable[Any] = ()
+    autoload: bool = True
+    blocked: Iterable[str] = ()
+    pm: pluggy.PluginManager = field(init=False)
+    _components: dict[tuple[str, str], Component] = field(init=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.pm = pluggy.PluginManager(hookspecs.PROJECT)
+        self.pm.add_hookspecs(hookspecs)
+        for name in self.blocked:
+            self.pm.set_blocked(name)
+        sources: dict[str, tuple[str, str]] = {}
+        if self.autoload:
+            third_party = os.environ.get(DISABLE_ENV, "").strip() not in ("1", "true", "yes")
+            for ep in md.entry_points(group=ENTRY_POINT_GROUP):
+                dist = ep.dist.name if ep.dist is not None else "?"
+                if not third_party and dist != DISTRIBUTION:
+                    continue
+                if self.pm.is_blocked(ep.name) or self.pm.get_plugin(ep.name) is not None:
+                    continue
+                try:
+                    module = ep.load()
+                except Exception as exc:  # a broken plugin must not take the framework down
+                    raise PluginError(f"plugin {ep.name!r} from {dist} failed to load: "
+                                      f"{type(exc).__name__}: {exc}") from exc
+                self.pm.register(module, name=ep.name)
+                version = ep.dist.version if ep.dist is not None else "?"
+                sources[ep.name] = (dist, version)
+        for i, plugin in enumerate(self.plugins):
+            name = getattr(plugin, "__name__", f"plugin-{i}")
+            if self.pm.get_plugin(name) is None and not self.pm.is_registered(plugin):
+                self.pm.register(plugin, name=name)
+            sources.setdefault(name, ("(registered)", ""))
+        self._collect(sources)
+
+    def _collect(self, sources: dict[str, tuple[str, str]]) -> None:
+        self._components.clear()
+        for plugin in self.pm.get_plugins():
+            name = self.pm.get_name(plugin) or repr(plugin)
+            impl = getattr(plugin, "autobiopsy_components", None)
+            if impl is None:
+                continue
+            try:
+                specs = impl()
+            except Exception as exc:
+                raise PluginError(f"plugin {name!r}: autobiopsy_components() raised "
+                                  f"{type(exc).__name__}: {exc}") from exc
+            dist, version = sources.get(name, ("?", "?"))
+            for spec in specs or []:
+                self._add(spec, name, dist, version)
+
+    def _add(self, spec: ComponentSpec, plugin: str, dist: str, version: str) -> None:
+        if not isinstance(spec, ComponentSpec):
+            raise PluginError(f"plugin {plugin!r} returned {spec!r}, not a ComponentSpec")
+        if spec.kind not in KINDS:
+            raise PluginError(f"plugin {plugin!r}: unknown kind {spec.kind!r} for "
+                              f"{spec.name!r}; kinds: {', '.join(KINDS)}")
+        key = (spec.kind, spec.name)
+        if key in self._components:
+            other = self._components[key].plugin
+            raise PluginError(f"{spec.kind} {spec.name!r} is provided by both {other!r} "
+                              f"and {plugin!r}")
+        self._components[key] = Component(spec, plugin, dist, version)
+
+    # --- queries --------------------------------------------------------------------------
+    def components(self, kind: str | None = None) -> list[Component]:
+        """Registered components, sorted by kind then name; only ``kind`` when given."""
+        return sorted((c for c in self._components.values()
+                       if kind is None or c.spec.kind == kind),
+                      key=lambda c: (list(KINDS).index(c.spec.kind), c.spec.name))
+
+    def names(self, kind: str) -> list[str]:
+        """Names of the components of ``kind``."""
+        return [c.spec.name for c in self.components(kind)]
+
+    def get(self, kind: str, name: str) -> Component:
+        """The component, or :class:`PluginError` naming the installed alternatives."""
+        if kind not in KINDS:
+            raise PluginError(f"unknown kind {kind!r}; kinds: {', '.join(KINDS)}")
+        try:
+            return self._components[(kind, name)]
+        except KeyError:
+            installed = ", ".join(self.names(kind)) or "none"
+            raise PluginError(f"unknown {kind} plugin {name!r}; installed: {installed}") from None
+
+    def validate_params(self, kind: str, name: str, params: dict[str, Any]) -> BaseModel:
+        """The component's Config built from ``params`` (pydantic ``ValidationError`` on bad
+        values)."""
+        return self.get(kind, name).spec.config.model_validate(params)
+
+    def create(self, kind: str, name: str, context: BuildContext | None = None,
+               **params: Any) -> Any:
+        """A configured component. Raises :class:`ConfigError` on invalid parameters."""
+        component = self.get(kind, name)
+        try:
+            config = component.spec.config.model_validate(params)
+        except ValidationError as exc:
+            raise ConfigError([f"{kind}.{name}: {'.'.join(map(str, e['loc'])) or '(params)'}: "
+                               f"{e['msg']}" for e in exc.errors()]) from None
+        ctx = context if context is not None else BuildContext(slot=kind)
+        if not ctx.slot:
+            ctx = ctx.for_slot(kind)
+        instance = component.spec.factory(config, ctx)
+        base = KINDS[kind].base
+        if not isinstance(instance, base):
+            raise PluginError(f"{kind} {name!r} factory returned {type(instance).__name__}, "
+                              f"not a {base.__name__}")
+        return instance
+
+    def notify(self, hook: str, **kwargs: Any) -> None:
+        """Call an observer hook; exceptions from observers are logged, never raised."""
+        caller = getattr(self.pm.hook, hook)
+        try:
+            caller(**kwargs)
+        except Exception:  # observers must never break a run
+            log.exception("observer hook %s raised", hook)
+
+
+_default: Registry | None = None
+
+
+def default_registry() -> Registry:
+    """The process-wide registry (entry points loaded once)."""
+    global _default
+    if _default is None:
+        _default = Registry()
+    return _default
+
+
+def reset_default_registry() -> None:
+    """Forget the process-wide registry (tests)."""
+    global _default
+    _default = None
+
+
+def create(kind: str, name: str, **params: Any) -> Any:
+    """A configured component from the default registry: ``create("detector", "cht-cir")``."""
+    return default_registry().create(kind, name, **params)

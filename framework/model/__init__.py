@@ -1,0 +1,51 @@
+"""The data model: pydantic records for everything that crosses a stage boundary.
+
+Units inside are metres, radians, newtons and seconds; arrays are numpy with checked shape
+and dtype. Import from here: ``from autobiopsy.model import Pose, UltrasoundFrame``.
+"""
+
+from autobiopsy.model.base import Record
+from autobiopsy.model.geometry import Box, PointCloud, Pose, SurfaceMesh
+from autobiopsy.model.perception import (
+    Atlas,
+    ClusterResult,
+    Detection,
+    Keypoints,
+    Lesion,
+    RGBDCapture,
+    UltrasoundFrame,
+)
+from autobiopsy.model.planning import (
+    Insertion,
+    MotionResult,
+    NeedlePlan,
+    Registration,
+    ScanPath,
+    SkinPatch,
+    TargetingResult,
+)
+from autobiopsy.model.report import StageRecord, TrialReport
+
+__all__ = [
+    "Atlas",
+    "Box",
+    "ClusterResult",
+    "Detection",
+    "Insertion",
+    "Keypoints",
+    "Lesion",
+    "MotionResult",
+    "NeedlePlan",
+    "PointCloud",
+    "Pose",
+    "RGBDCapture",
+    "Record",
+    "Registration",
+    "ScanPath",
+    "SkinPatch",
+    "StageRecord",
+    "SurfaceMesh",
+    "TargetingResult",
+    "TrialReport",
+    "UltrasoundFrame",
+]

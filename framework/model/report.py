@@ -1,0 +1,77 @@
+"""The run report: what every stage did, timed, and what the procedure achieved."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from autobiopsy.model.perception import Lesion
+from autobiopsy.model.planning import Insertion, NeedlePlan, Registration, TargetingResult
+
+StageStatus = Literal["ok", "failed", "skipped", "interrupted"]
+RunStatus = Literal["running", "completed", "partial", "failed", "interrupted"]
+
+
+class StageRecord(BaseModel):
+    """One workflow step.
+
+    Attributes:
+        step: step name (``capture``, ``registration``, ``scan``, ...).
+        status: ok, failed, skipped or interrupted.
+        started_at: wall-clock start, seconds since the run began.
+        wall_s: wall-clock duration, seconds.
+        device_s: duration on the arm's clock (simulated time in simulation), seconds.
+        summary: small JSON-able facts about the result (counts, errors, file names).
+        error_type, error: the exception's class name and message when it failed.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    step: str
+    status: StageStatus = "ok"
+    started_at: float = 0.0
+    wall_s: float = 0.0
+    device_s: float | None = None
+    summary: dict[str, Any] = Field(default_factory=dict)
+    error_type: str | None = None
+    error: str | None = None
+
+
+class TrialReport(BaseModel):
+    """The JSON report of one run (``report.json``). Lengths in metres unless the key says mm.
+
+    Attributes:
+        profile: profile name; seed: the run's seed.
+        status: running (written while the run goes), completed, partial (the profile configures
+            only part of the workflow), failed or interrupted.
+        failed_step: the step that raised, when failed; error_type, error: what it raised.
+        safe_actions: what the engine did to make the rig safe after a failure.
+        steps: every step in the order run.
+        registration, lesions, plans, insertions, results: stage results as they came.
+        frames: ultrasound frames acquired; frames_in_contact: those with skin contact.
+        components: slot -> "plugin (distribution version)".
+    """
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+
+    profile: str
+    seed: int
+    status: RunStatus = "running"
+    failed_step: str | None = None
+    error_type: str | None = None
+    error: str | None = None
+    safe_actions: list[str] = Field(default_factory=list)
+    started: str = ""
+    wall_s: float = 0.0
+    steps: list[StageRecord] = Field(default_factory=list)
+    registration: Registration | None = None
+    frames: int = 0
+    frames_in_contact: int = 0
+    detections: int = 0
+    lesions: list[Lesion] = Field(default_factory=list)
+    plans: list[NeedlePlan] = Field(default_factory=list)
+    insertions: list[Insertion] = Field(default_factory=list)
+    results: list[TargetingResult] = Field(default_factory=list)
+    components: dict[str, str] = Field(default_factory=dict)
+    artifacts: dict[str, str] = Field(default_factory=dict)

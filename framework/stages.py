@@ -1,0 +1,199 @@
+"""Stage interfaces: one abstract base class per processing kind of the workflow.
+
+A stage is built by its plugin's factory as ``cls(config, context)``; ``__init__`` stores the
+validated config and the :class:`~autobiopsy.context.BuildContext` and does nothing else (no
+device access, no heavy work). Stages are pure with respect to devices, except controllers,
+which drive the arm they are handed.
+
+All geometry is in the robot base frame B, in metres and radians, unless a docstring says
+otherwise. Each stage raises only its own error family (see :mod:`autobiopsy.errors`).
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from typing import ClassVar
+
+import numpy as np
+from pydantic import BaseModel
+
+from autobiopsy.context import BuildContext
+from autobiopsy.devices import Arm
+from autobiopsy.model import (
+    Atlas,
+    ClusterResult,
+    Detection,
+    Insertion,
+    Keypoints,
+    Lesion,
+    MotionResult,
+    NeedlePlan,
+    Pose,
+    RGBDCapture,
+    ScanPath,
+    SkinPatch,
+    TargetingResult,
+    UltrasoundFrame,
+)
+from autobiopsy.model import Registration as RegistrationResult
+from autobiopsy.tool import ToolModel
+
+
+class Stage(abc.ABC):
+    """Base of every processing stage."""
+
+    kind: ClassVar[str] = "stage"
+
+    def __init__(self, config: BaseModel, context: BuildContext) -> None:
+        self.config = config
+        self.context = context
+
+
+class KeypointDetector(Stage):
+    """Finds the anatomical landmarks (left chest, right chest, navel) in an RGB-D capture.
+    Raises :class:`~autobiopsy.errors.KeypointsNotFound`."""
+
+    kind = "keypoints"
+
+    @abc.abstractmethod
+    def detect(self, capture: RGBDCapture) -> Keypoints:
+        """Landmarks in the capture cloud's frame (B once the engine has stamped it)."""
+
+
+class Registration(Stage):
+    """Registers the patient's point cloud to a CT atlas and finds an organ's skin patch.
+    Raises :class:`~autobiopsy.errors.RegistrationFailed`."""
+
+    kind = "registration"
+
+    @abc.abstractmethod
+    def register(
+        self, capture: RGBDCapture, keypoints: Keypoints, atlas: Atlas
+    ) -> RegistrationResult:
+        """Atlas-to-base transform from the capture (cloud in B) and the landmarks."""
+
+    @abc.abstractmethod
+    def skin_patch(
+        self, registration: RegistrationResult, atlas: Atlas, capture: RGBDCapture, organ: str
+    ) -> SkinPatch:
+        """The scan region: skin points above ``organ`` with outward normals (B)."""
+
+
+class ScanPlanner(Stage):
+    """Plans the probe's scan path over a skin patch (paper: n sweeps × m poses, probe z along
+    the inward surface normal). Raises :class:`~autobiopsy.errors.PlanningFailed`."""
+
+    kind = "planner"
+
+    @abc.abstractmethod
+    def plan(self, patch: SkinPatch) -> ScanPath:
+        """Ordered probe poses ``T_B^U``."""
+
+
+WaypointCallback = Callable[[int, MotionResult], None]
+
+
+class Controller(Stage):
+    """Moves the probe to poses with the arm it is handed (position or impedance control).
+
+    Must stop the arm and raise :class:`~autobiopsy.errors.ForceLimitExceeded` when the
+    contact force passes ``context.safety.force_limit_n``, and must skip (``skipped=True``)
+    and report poses outside ``context.safety.workspace``. Raises only
+    :class:`~autobiopsy.errors.ControlError` and device errors.
+    """
+
+    kind = "controller"
+
+    @abc.abstractmethod
+    def move_to(self, arm: Arm, target: Pose, *, contact: bool = True) -> MotionResult:
+        """Bring the probe to ``target`` (``T_B^U``). ``contact`` says whether the target is
+        on the skin (scan, insertion) or in free space (camera pose)."""
+
+    def follow(self, arm: Arm, path: ScanPath, on_waypoint: WaypointCallback) -> list[MotionResult]:
+        """Visit every waypoint in order, calling ``on_waypoint(k, result)`` at each (the engine
+        grabs an ultrasound frame there). Poses outside the safety workspace are skipped."""
+        results: list[MotionResult] = []
+        for k in range(len(path)):
+            target = path.pose(k)
+            if not self.in_workspace(target):
+                result = MotionResult(reached=False, skipped=True, final_pose=arm.probe_pose(),
+                                      position_error_m=float(np.linalg.norm(
+                                          arm.probe_pose().translation - target.translation)))
+            else:
+                result = self.move_to(arm, target, contact=True)
+            results.append(result)
+            on_waypoint(k, result)
+        return results
+
+    def in_workspace(self, target: Pose) -> bool:
+        """Whether ``target``'s position lies in the safety workspace (True without one)."""
+        box = self.context.safety.workspace
+        return True if box is None else bool(box.contains(target.translation))
+
+    def release(self, arm: Arm) -> None:  # noqa: B027 - optional hook
+        """Leave any special control mode (e.g. built-in impedance); default: nothing."""
+
+
+class LesionDetector(Stage):
+    """Finds lesion candidates in one ultrasound frame; must keep up with 20–60 fps.
+    Raises :class:`~autobiopsy.errors.DetectionFailed`."""
+
+    kind = "detector"
+
+    @abc.abstractmethod
+    def detect(self, frame: UltrasoundFrame) -> list[Detection]:
+        """Detections in pixel coordinates of ``frame``."""
+
+
+class Clusterer(Stage):
+    """Groups 3-D target points into lesions (scikit-learn convention: label -1 is noise).
+    Raises :class:`~autobiopsy.errors.ClusteringFailed`."""
+
+    kind = "clusterer"
+
+    @abc.abstractmethod
+    def fit_predict(self, points: np.ndarray) -> np.ndarray:
+        """Labels (N,) int64 for points (N, 3) in metres; -1 marks noise."""
+
+    @abc.abstractmethod
+    def cluster(self, points: np.ndarray) -> ClusterResult:
+        """Lesions (centroid, extent, count, confidence) from points (N, 3) in metres."""
+
+
+class NeedlePlanner(Stage):
+    """Plans the probe pose, entry point, guide angle and depth for one lesion.
+    Raises :class:`~autobiopsy.errors.NeedleError` (or TargetUnreachable)."""
+
+    kind = "needle_planner"
+
+    @abc.abstractmethod
+    def plan(self, lesion: Lesion, patch: SkinPatch, tool: ToolModel) -> NeedlePlan:
+        """A plan whose ``depth_m`` respects the guide's maximum."""
+
+
+class Evaluator(Stage):
+    """Measures the targeting error of one insertion (paper: distance from the target to the
+    needle line). Raises :class:`~autobiopsy.errors.EvaluationFailed`."""
+
+    kind = "evaluator"
+
+    @abc.abstractmethod
+    def evaluate(self, insertion: Insertion, lesion: Lesion,
+                 frames: list[UltrasoundFrame]) -> TargetingResult:
+        """Evaluate ``insertion`` aimed at ``lesion``; ``frames`` are US frames taken with the
+        needle inserted."""
+
+
+__all__ = [
+    "Clusterer",
+    "Controller",
+    "Evaluator",
+    "KeypointDetector",
+    "LesionDetector",
+    "NeedlePlanner",
+    "Registration",
+    "ScanPlanner",
+    "Stage",
+    "WaypointCallback",
+]

@@ -1,0 +1,153 @@
+"""SE(3) helpers on 4x4 homogeneous matrices (metres, radians).
+
+Convention: ``T_a_b`` maps coordinates expressed in frame ``b`` into frame ``a``
+(``p_a = T_a_b @ p_b``); the paper writes it ``T^b_a``. Both the simulated rig and the real
+adapters use these functions, so they live in the framework.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "apply",
+    "axis_angle",
+    "from_axis_angle",
+    "inverse",
+    "look_rotation",
+    "make",
+    "orthonormalize",
+    "rotation_error",
+    "rpy_to_matrix",
+    "rotx",
+    "roty",
+    "rotz",
+    "translation",
+]
+
+
+def make(rotation: ArrayLike | None = None, translation: ArrayLike | None = None) -> FloatArray:
+    """Build a 4x4 transform from a 3x3 rotation and a translation in metres."""
+    out = np.eye(4)
+    if rotation is not None:
+        out[:3, :3] = np.asarray(rotation, dtype=float)
+    if translation is not None:
+        out[:3, 3] = np.asarray(translation, dtype=float)
+    return out
+
+
+def translation(xyz: ArrayLike) -> FloatArray:
+    """Pure translation by ``xyz`` metres."""
+    return make(None, xyz)
+
+
+def inverse(T: ArrayLike) -> FloatArray:
+    """Inverse of a rigid transform (uses the transpose of the rotation)."""
+    M = np.asarray(T, dtype=float)
+    R = M[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ M[:3, 3]
+    return out
+
+
+def apply(T: ArrayLike, points: ArrayLike) -> FloatArray:
+    """Transform points of shape (3,) or (N, 3) by the 4x4 ``T``."""
+    M = np.asarray(T, dtype=float)
+    P = np.asarray(points, dtype=float)
+    return P @ M[:3, :3].T + M[:3, 3]
+
+
+def _axis(axis: str, angle: float) -> FloatArray:
+    c, s = np.cos(angle), np.sin(angle)
+    if axis == "x":
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=float)
+    if axis == "y":
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=float)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=float)
+
+
+def rotx(angle: float) -> FloatArray:
+    """Rotation matrix about x by ``angle`` radians."""
+    return _axis("x", angle)
+
+
+def roty(angle: float) -> FloatArray:
+    """Rotation matrix about y by ``angle`` radians."""
+    return _axis("y", angle)
+
+
+def rotz(angle: float) -> FloatArray:
+    """Rotation matrix about z by ``angle`` radians."""
+    return _axis("z", angle)
+
+
+def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """URDF fixed-axis roll-pitch-yaw (radians) to a rotation matrix: Rz(yaw) Ry(pitch) Rx(roll)."""
+    return rotz(yaw) @ roty(pitch) @ rotx(roll)
+
+
+def from_axis_angle(axis: ArrayLike, angle: float) -> FloatArray:
+    """Rodrigues rotation about unit ``axis`` by ``angle`` radians."""
+    a = np.asarray(axis, dtype=float)
+    n = np.linalg.norm(a)
+    if n < 1e-12:
+        return np.eye(3)
+    k = a / n
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
+
+
+def axis_angle(R: ArrayLike) -> FloatArray:
+    """Rotation vector (axis times angle, radians) of a 3x3 rotation matrix."""
+    M = np.asarray(R, dtype=float)
+    cos = np.clip((np.trace(M) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    if angle < 1e-9:
+        return np.zeros(3)
+    if np.pi - angle < 1e-6:
+        # Near pi: axis from the largest diagonal term of (R + I) / 2.
+        B = (M + np.eye(3)) / 2.0
+        i = int(np.argmax(np.diag(B)))
+        axis = B[:, i] / np.sqrt(max(B[i, i], 1e-12))
+        return axis * angle
+    v = np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    return v * (angle / (2.0 * np.sin(angle)))
+
+
+def rotation_error(R_current: ArrayLike, R_desired: ArrayLike) -> FloatArray:
+    """Rotation vector (base frame, radians) that turns ``R_current`` into ``R_desired``."""
+    Rc = np.asarray(R_current, dtype=float)
+    Rd = np.asarray(R_desired, dtype=float)
+    return axis_angle(Rd @ Rc.T)
+
+
+def orthonormalize(R: ArrayLike) -> FloatArray:
+    """Closest rotation matrix to ``R`` (SVD projection onto SO(3))."""
+    U, _, Vt = np.linalg.svd(np.asarray(R, dtype=float))
+    out = U @ Vt
+    if np.linalg.det(out) < 0:
+        U[:, -1] *= -1
+        out = U @ Vt
+    return out
+
+
+def look_rotation(z_axis: ArrayLike, reference_y: ArrayLike = (0.0, 1.0, 0.0)) -> FloatArray:
+    """Rotation whose z column is ``z_axis``, built as in the paper's Eq. for scan poses.
+
+    ``x = z × y_ref / |z × y_ref|``, ``y = z × x``; columns ``[x y z]``. ``reference_y`` is the
+    robot base's y axis unless given. Raises ``ValueError`` when ``z_axis`` is parallel to it.
+    """
+    z = np.asarray(z_axis, dtype=float)
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, np.asarray(reference_y, dtype=float))
+    nx = np.linalg.norm(x)
+    if nx < 1e-9:
+        raise ValueError("z axis is parallel to the reference y axis")
+    x /= nx
+    y = np.cross(z, x)
+    y /= np.linalg.norm(y)
+    return np.column_stack([x, y, z])

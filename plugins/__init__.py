@@ -1,0 +1,2 @@
+"""Algorithms: registration, planning, control, detection, clustering, needle planning and
+evaluation. Never imports ``autobiopsy.hardware``: devices are reached through their ports."""
