@@ -16,7 +16,6 @@ from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import core_schema
 
 __all__ = [
-    "Array",
     "ArraySpec",
     "Image8",
     "Mat3",
@@ -52,15 +51,17 @@ class ArraySpec:
             if raw.dtype == object:
                 raise ValueError("ragged or non-numeric array")
             target = np.dtype(self.dtype)
-            if target.kind in "iu" and raw.dtype.kind == "f":
-                if not np.all(np.isfinite(raw)) or not np.all(raw == np.round(raw)):
-                    raise ValueError(f"expected integer values for dtype {self.dtype}")
+            if target.kind in "iu" and raw.dtype.kind == "f" and (
+                not np.all(np.isfinite(raw)) or not np.all(raw == np.round(raw))
+            ):
+                raise ValueError(f"expected integer values for dtype {self.dtype}")
             try:
                 arr = raw.astype(target, copy=False)
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"cannot convert to {self.dtype}: {exc}") from exc
         if arr.ndim != len(self.shape) or any(
-            want is not None and got != want for got, want in zip(arr.shape, self.shape, strict=True)
+            want is not None and got != want
+            for got, want in zip(arr.shape, self.shape, strict=True)
         ):
             want_txt = "(" + ", ".join("N" if s is None else str(s) for s in self.shape) + ")"
             raise ValueError(f"expected shape {want_txt}, got {tuple(arr.shape)}")
@@ -90,11 +91,6 @@ class ArraySpec:
             return out
 
         return nest(self.shape)
-
-
-def Array(shape: tuple[int | None, ...], dtype: str = "float64") -> Any:  # noqa: N802
-    """Shorthand for ``Annotated[np.ndarray, ArraySpec(shape, dtype)]``."""
-    return Annotated[np.ndarray, ArraySpec(shape, dtype)]
 
 
 Vec2 = Annotated[np.ndarray, ArraySpec((2,), "float64")]

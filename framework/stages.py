@@ -16,8 +16,6 @@ from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
-from pydantic import BaseModel
-
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm
 from autobiopsy.model import (
@@ -38,9 +36,10 @@ from autobiopsy.model import (
 )
 from autobiopsy.model import Registration as RegistrationResult
 from autobiopsy.tool import ToolModel
+from pydantic import BaseModel
 
 
-class Stage(abc.ABC):
+class Stage(abc.ABC):  # noqa: B024 - a marker base; kinds declare the methods
     """Base of every processing stage."""
 
     kind: ClassVar[str] = "stage"
@@ -131,7 +130,7 @@ class Controller(Stage):
         box = self.context.safety.workspace
         return True if box is None else bool(box.contains(target.translation))
 
-    def release(self, arm: Arm) -> None:  # noqa: B027 - optional hook
+    def release(self, arm: Arm) -> None:
         """Leave any special control mode (e.g. built-in impedance); default: nothing."""
 
 

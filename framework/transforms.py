@@ -21,10 +21,10 @@ __all__ = [
     "make",
     "orthonormalize",
     "rotation_error",
-    "rpy_to_matrix",
     "rotx",
     "roty",
     "rotz",
+    "rpy_to_matrix",
     "translation",
 ]
 
