@@ -12,10 +12,11 @@ import sys
 from pathlib import Path
 
 import click
-from autobiopsy import __version__
-from autobiopsy.errors import AutobiopsyError, ConfigError
 from rich.console import Console
 from rich.table import Table
+
+from autobiopsy import __version__
+from autobiopsy.errors import AutobiopsyError, ConfigError
 
 out = Console()
 err = Console(stderr=True)

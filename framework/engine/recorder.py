@@ -13,6 +13,7 @@ from typing import Any
 import cv2
 import numpy as np
 import yaml
+
 from autobiopsy.model import RGBDCapture, TrialReport, UltrasoundFrame
 from autobiopsy.model.perception import Detection
 

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from autobiopsy.components import Registry, default_registry
 from autobiopsy.engine.recorder import RunRecorder, default_run_dir
 from autobiopsy.engine.rig import Rig, build_rig

@@ -11,11 +11,12 @@ from __future__ import annotations
 from typing import Annotated
 
 import numpy as np
+from numpy.typing import ArrayLike
+from pydantic import Field, field_validator, model_validator
+
 from autobiopsy import transforms as tf
 from autobiopsy.arrays import ArraySpec, Mat4, Points3
 from autobiopsy.model.base import Record
-from numpy.typing import ArrayLike
-from pydantic import Field, field_validator, model_validator
 
 Colors = Annotated[np.ndarray, ArraySpec((None, 3), "uint8")]
 Triangles = Annotated[np.ndarray, ArraySpec((None, 3), "int32")]

@@ -9,10 +9,11 @@ from __future__ import annotations
 from typing import Annotated
 
 import numpy as np
+from pydantic import Field, model_validator
+
 from autobiopsy.arrays import ArraySpec, Image8, Mat3, Points3, Vec2, Vec3
 from autobiopsy.model.base import Record
 from autobiopsy.model.geometry import PointCloud, Pose, SurfaceMesh
-from pydantic import Field, model_validator
 
 RGB = Annotated[np.ndarray, ArraySpec((None, None, 3), "uint8")]
 Depth = Annotated[np.ndarray, ArraySpec((None, None), "float32")]

@@ -5,10 +5,11 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field, model_validator
+
 from autobiopsy.arrays import ArraySpec, Points3, Vec3
 from autobiopsy.model.base import Record
 from autobiopsy.model.geometry import Pose
-from pydantic import Field, model_validator
 
 Poses4 = Annotated[np.ndarray, ArraySpec((None, 4, 4), "float64")]
 IntVector = Annotated[np.ndarray, ArraySpec((None,), "int64")]

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
+from pydantic import BaseModel, ConfigDict, Field
+
 from autobiopsy.model.perception import Lesion
 from autobiopsy.model.planning import Insertion, NeedlePlan, Registration, TargetingResult
-from pydantic import BaseModel, ConfigDict, Field
 
 StageStatus = Literal["ok", "failed", "skipped", "interrupted"]
 RunStatus = Literal["running", "completed", "partial", "failed", "interrupted"]

@@ -10,11 +10,12 @@ import copy
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from autobiopsy.components import Registry, default_registry
 from autobiopsy.errors import ConfigError, PluginError
 from autobiopsy.profiles.schema import Profile
 from autobiopsy.profiles.yamlsource import Key, SourceMap, load_yaml
-from pydantic import ValidationError
 
 PROFILE_DIR_ENV = "AUTOBIOPSY_PROFILE_PATH"
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from autobiopsy.context import SafetyLimits
 from pydantic import BaseModel, ConfigDict, Field
+
+from autobiopsy.context import SafetyLimits
 
 
 class Slot(BaseModel):

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
 from autobiopsy.errors import ConfigError
 
 Key = tuple[str, ...]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from autobiopsy import hookimpl
 from autobiopsy.components import ComponentSpec
-
 from autobiopsy_blobs.detector import BlobConfig, BlobDetector
 
 
