@@ -1,0 +1,284 @@
+"""The Circle Hough Transform step shared by the ``hough`` and ``cht-cir`` detectors.
+
+Pipeline per frame (Section II-D of the paper):
+
+1. **Valid region**: pixels of value 0 connected to the image border are outside the imaged
+   sector (or under scan lines whose footprint lost contact); they never count as signal.
+2. **Denoising**: area downsampling by ``downsample`` (speckle averaging, and a 4x cheaper
+   Hough), invalid pixels filled with the mean of the valid ones (so the sector border is not
+   an edge), then a Gaussian blur of ``blur_sigma_px``.
+3. **Polarity**: for hypoechoic (dark) lesions the signal is the inverted image, so "inside
+   brighter than outside" always means "lesion-like".
+4. **Circle Hough Transform**: ``cv2.HoughCircles`` on the denoised signal.
+5. **Target pixels**: every frame pixel inside an accepted circle whose denoised signal
+   exceeds the threshold ``I0`` (Section II-D) — these are lifted to 3-D later.
+
+The ``hough`` detector returns every Hough circle (the comparison baseline); ``cht-cir``
+(:mod:`.cht_cir`) adds the circular-intensity rejection test.
+
+Units: all ``*_px`` parameters are pixels of the full-resolution frame; intensities are grey
+levels of the 8-bit log-compressed image, and ``dynamic_range_db`` converts grey levels to dB.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from autobiopsy.errors import DetectionFailed
+from autobiopsy.model import Detection, UltrasoundFrame
+from autobiopsy.plugins.detection.rings import RadialProfile, radial_profile
+from autobiopsy.stages import LesionDetector
+
+SCORE_HALF_DB = 3.0
+"""Lesion contrast (dB) at which a detection's score is 0.5 (score = c / (c + 3 dB))."""
+
+
+class HoughConfig(BaseModel):
+    """Parameters of the Hough step (shared by ``hough`` and ``cht-cir``).
+
+    Attributes:
+        polarity: ``hyperechoic`` finds lesions brighter than their surroundings (the paper's
+            targets); ``hypoechoic`` finds darker ones (intensity rising outward).
+        downsample: integer area-downsampling factor before the Hough step (1: none).
+        blur_sigma_px: Gaussian denoising σ, frame pixels (0: no blur).
+        method: ``gradient`` (cv2.HOUGH_GRADIENT) or ``gradient_alt`` (cv2.HOUGH_GRADIENT_ALT).
+        dp: inverse accumulator resolution (1: accumulator at the working resolution).
+        min_dist_px: minimum distance between circle centres, frame pixels.
+        param1: Canny upper threshold on the denoised signal, grey levels.
+        param2: accumulator threshold (votes) for ``gradient``; circle perfectness in (0, 1]
+            for ``gradient_alt``.
+        min_radius_px, max_radius_px: radius range searched, frame pixels (5–20 mm lesions at
+            0.2 mm/pixel have radii 12.5–50 px).
+        max_candidates: at most this many Hough circles (strongest first) are examined.
+        delta_px: ring step δ, frame pixels: the CIR rings and the surround ring
+            ``[r + δ, r + 2δ)`` used for the score and the adaptive I0.
+        dynamic_range_db: dB spanned by grey levels 0–255 (log compression), to express
+            contrasts in dB.
+        i0: threshold I0 on the denoised image, grey levels: a target pixel must be brighter
+            (hyperechoic) or darker (hypoechoic) than this. None: adaptive, halfway between the
+            circle's mean and its surround ring's mean.
+        pixel_stride: keep every ``pixel_stride``-th target pixel along x and y (1: all).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    polarity: Literal["hyperechoic", "hypoechoic"] = "hyperechoic"
+    downsample: int = Field(default=2, ge=1, le=4)
+    blur_sigma_px: float = Field(default=5.0, ge=0.0)
+    method: Literal["gradient", "gradient_alt"] = "gradient"
+    dp: float = Field(default=1.0, ge=1.0, le=4.0)
+    min_dist_px: float = Field(default=20.0, gt=0.0)
+    param1: float = Field(default=40.0, gt=0.0)
+    param2: float = Field(default=12.0, gt=0.0)
+    min_radius_px: float = Field(default=10.0, ge=2.0)
+    max_radius_px: float = Field(default=60.0, gt=0.0)
+    max_candidates: int = Field(default=40, ge=1)
+    delta_px: float = Field(default=6.0, gt=0.0)
+    dynamic_range_db: float = Field(default=50.0, gt=0.0)
+    i0: float | None = Field(default=None, ge=0.0, le=255.0)
+    pixel_stride: int = Field(default=1, ge=1)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> HoughConfig:
+        if self.max_radius_px <= self.min_radius_px:
+            raise ValueError("max_radius_px must exceed min_radius_px")
+        if self.method == "gradient_alt" and self.param2 > 1.0:
+            raise ValueError("param2 is a circle perfectness in (0, 1] for gradient_alt")
+        return self
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """One frame after denoising, at the working resolution.
+
+    Attributes:
+        signal: (h, w) uint8 denoised signal (inverted for hypoechoic polarity).
+        valid: (h, w) bool, pixels inside the imaged sector.
+        scale: working-to-frame pixel factor (``downsample``).
+        frame_shape: (H, W) of the frame.
+    """
+
+    signal: NDArray[np.uint8]
+    valid: NDArray[np.bool_]
+    scale: int
+    frame_shape: tuple[int, int]
+
+    def to_frame(self, x: float, y: float) -> tuple[float, float]:
+        """Working-resolution pixel (x, y) to frame pixel coordinates."""
+        off = (self.scale - 1) / 2.0
+        return x * self.scale + off, y * self.scale + off
+
+    def to_work(self, x: float, y: float) -> tuple[float, float]:
+        """Frame pixel (x, y) to working-resolution pixel coordinates."""
+        off = (self.scale - 1) / 2.0
+        return (x - off) / self.scale, (y - off) / self.scale
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A Hough circle with its radial profile, in working-resolution pixels."""
+
+    x: float
+    y: float
+    r: float
+    profile: RadialProfile
+
+
+def _check_frame(frame: UltrasoundFrame) -> NDArray[np.uint8]:
+    if not isinstance(frame, UltrasoundFrame):
+        raise DetectionFailed(f"expected an UltrasoundFrame, got {type(frame).__name__}")
+    img = frame.image
+    if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 2:
+        got = (f"{img.dtype} array of shape {img.shape}" if isinstance(img, np.ndarray)
+               else type(img).__name__)
+        raise DetectionFailed(f"expected a 2-D uint8 B-mode image, got {got}")
+    if min(img.shape) < 16:
+        raise DetectionFailed(f"image {img.shape} is too small (at least 16 x 16)")
+    return img
+
+
+def valid_region(image: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """Pixels carrying signal: everything but the zero-valued regions touching the border."""
+    zero = image == 0
+    if not zero.any():
+        return np.ones(image.shape, dtype=bool)
+    n, labels = cv2.connectedComponents(zero.view(np.uint8), connectivity=4)
+    if n <= 1:
+        return np.ones(image.shape, dtype=bool)
+    border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    outside = np.zeros(n, dtype=bool)
+    outside[np.unique(border)] = True
+    outside[0] = False  # label 0 is the non-zero pixels
+    return ~outside[labels]
+
+
+def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
+    """Steps 1–3 of the pipeline: valid region, denoising, polarity."""
+    h, w = image.shape
+    s = cfg.downsample
+    small: NDArray[np.uint8] = (
+        image if s == 1 else np.asarray(cv2.resize(image, (w // s, h // s),
+                                                   interpolation=cv2.INTER_AREA), np.uint8))
+    valid = valid_region(small)
+    work = small.copy()
+    if not valid.all():
+        fill = float(small[valid].mean()) if valid.any() else 0.0
+        work[~valid] = round(fill)
+    sigma = cfg.blur_sigma_px / s
+    if sigma > 0:
+        work = np.asarray(cv2.GaussianBlur(work, (0, 0), sigmaX=sigma, sigmaY=sigma), np.uint8)
+    if cfg.polarity == "hypoechoic":
+        work = np.subtract(255, work, dtype=np.uint8)
+    return Prepared(signal=work, valid=valid, scale=s, frame_shape=(h, w))
+
+
+def hough_candidates(prep: Prepared, cfg: HoughConfig) -> list[Candidate]:
+    """Step 4: Hough circles (strongest first, at most ``max_candidates``) with profiles."""
+    s = prep.scale
+    method = cv2.HOUGH_GRADIENT if cfg.method == "gradient" else cv2.HOUGH_GRADIENT_ALT
+    circles = cv2.HoughCircles(
+        prep.signal, method, dp=cfg.dp, minDist=max(cfg.min_dist_px / s, 1.0),
+        param1=cfg.param1, param2=cfg.param2,
+        minRadius=int(np.floor(cfg.min_radius_px / s)),
+        maxRadius=int(np.ceil(cfg.max_radius_px / s)))
+    if circles is None:
+        return []
+    delta = cfg.delta_px / s
+    out: list[Candidate] = []
+    for x, y, r in circles[0, : cfg.max_candidates, :3]:
+        reach = float(r) + 2.0 * delta
+        profile = radial_profile(prep.signal, prep.valid, (float(x), float(y)), reach)
+        out.append(Candidate(float(x), float(y), float(r), profile))
+    return out
+
+
+def contrast_grey(c: Candidate, delta: float) -> float:
+    """Mean of the circle minus mean of its surround ring ``[r + δ, r + 2δ)``, grey levels
+    (signal polarity: positive means lesion-like)."""
+    inner = c.profile.disc_mean(c.r)
+    outer = c.profile.annulus_mean(c.r + delta, c.r + 2.0 * delta)
+    if not (np.isfinite(inner) and np.isfinite(outer)):
+        return float("-inf")
+    return inner - outer
+
+
+def score_from_contrast(contrast_db: float) -> float:
+    """Detection score in [0, 1] from the lesion contrast in dB."""
+    if not np.isfinite(contrast_db) or contrast_db <= 0:
+        return 0.0
+    return float(contrast_db / (contrast_db + SCORE_HALF_DB))
+
+
+def target_pixels(prep: Prepared, center_xy: tuple[float, float], radius_px: float,
+                  threshold: float, stride: int) -> NDArray[np.int32]:
+    """Step 5: frame pixels (K, 2) int32 (x, y) inside the circle whose denoised signal
+    exceeds ``threshold`` (signal polarity), on a grid of ``stride`` pixels."""
+    h, w = prep.frame_shape
+    cx, cy = center_xy
+    x0 = max(int(np.ceil((cx - radius_px) / stride)) * stride, 0)
+    y0 = max(int(np.ceil((cy - radius_px) / stride)) * stride, 0)
+    x1 = min(int(np.floor(cx + radius_px)), w - 1)
+    y1 = min(int(np.floor(cy + radius_px)), h - 1)
+    if x1 < x0 or y1 < y0:
+        return np.zeros((0, 2), dtype=np.int32)
+    xs = np.arange(x0, x1 + 1, stride)
+    ys = np.arange(y0, y1 + 1, stride)
+    inside = ((xs[None, :] - cx) ** 2 + (ys[:, None] - cy) ** 2) <= radius_px**2
+    sh, sw = prep.signal.shape
+    wx = np.minimum(xs // prep.scale, sw - 1)
+    wy = np.minimum(ys // prep.scale, sh - 1)
+    sig = prep.signal[np.ix_(wy, wx)]
+    ok = inside & prep.valid[np.ix_(wy, wx)] & (sig > threshold)
+    iy, ix = np.nonzero(ok)
+    return np.column_stack([xs[ix], ys[iy]]).astype(np.int32)
+
+
+class CircleDetector(LesionDetector):
+    """Hough circles as detections; subclasses decide which candidates to keep."""
+
+    config: HoughConfig
+
+    def _keep(self, candidates: list[Candidate], delta: float) -> list[Candidate]:
+        """Candidates to report (default: all)."""
+        return candidates
+
+    def detect(self, frame: UltrasoundFrame) -> list[Detection]:
+        """Detections in ``frame``'s pixel coordinates, highest score first.
+
+        Raises:
+            DetectionFailed: the frame is not a 2-D uint8 image of at least 16 x 16 pixels.
+        """
+        cfg = self.config
+        image = _check_frame(frame)
+        prep = prepare(image, cfg)
+        delta = cfg.delta_px / prep.scale
+        kept = self._keep(hough_candidates(prep, cfg), delta)
+        db_per_grey = cfg.dynamic_range_db / 255.0
+        out: list[Detection] = []
+        for c in kept:
+            contrast = contrast_grey(c, delta)
+            if cfg.i0 is None:
+                outer = c.profile.annulus_mean(c.r + delta, c.r + 2.0 * delta)
+                inner = c.profile.disc_mean(c.r)
+                threshold = (0.5 * (inner + outer) if np.isfinite(inner) and np.isfinite(outer)
+                             else 255.0)
+            else:
+                threshold = cfg.i0 if cfg.polarity == "hyperechoic" else 255.0 - cfg.i0
+            cx, cy = prep.to_frame(c.x, c.y)
+            radius = c.r * prep.scale
+            pixels = target_pixels(prep, (cx, cy), radius, threshold, cfg.pixel_stride)
+            out.append(Detection(center_px=np.array([cx, cy]), radius_px=radius,
+                                 score=score_from_contrast(contrast * db_per_grey),
+                                 pixels=pixels, frame_index=frame.index))
+        out.sort(key=lambda d: -d.score)
+        return out
+
+
+class HoughDetector(CircleDetector):
+    """``hough``: every Circle Hough Transform circle, no rejection (the CIR baseline)."""
