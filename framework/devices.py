@@ -328,6 +328,11 @@ class World(abc.ABC):
     def lesions_truth(self) -> list[TrueLesion]:
         """True lesion centres and radii (undeformed tissue), base frame."""
 
+    def lesions_now(self) -> list[TrueLesion]:
+        """True lesion centres in the tissue's current (probe-deformed) state; by default the
+        undeformed ones."""
+        return self.lesions_truth()
+
     @abc.abstractmethod
     def needle_truth(self) -> NeedleTruth | None:
         """The real needle line, or None when not inserted."""

@@ -1,4 +1,4 @@
-"""Registers this package's components with autobiopsy (entry point ``autobiopsy.plugins``)."""
+"""Registers the evaluators (entry point ``autobiopsy.plugins``)."""
 
 from __future__ import annotations
 
@@ -8,5 +8,9 @@ from autobiopsy.components import ComponentSpec
 
 @hookimpl
 def autobiopsy_components() -> list[ComponentSpec]:
-    """This package's components."""
-    return []
+    """The evaluators."""
+    from autobiopsy.plugins.evaluation.ground_truth import GroundTruthConfig, GroundTruthEvaluator
+
+    return [ComponentSpec(kind="evaluator", name="ground-truth", config=GroundTruthConfig,
+                          factory=GroundTruthEvaluator,
+                          summary="needle line vs true target (simulation)")]
