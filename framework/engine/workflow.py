@@ -14,6 +14,7 @@ failing step and the error.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 import traceback
@@ -365,8 +366,8 @@ class Engine:
         })
 
     def _step_scan(self) -> dict[str, Any]:
-        arm, ctl = self.rig.arm, self.rig.controller
-        assert arm is not None and ctl is not None and self.recorder is not None
+        arm, ctl, recorder = self.rig.arm, self.rig.controller, self.recorder
+        assert arm is not None and ctl is not None and recorder is not None
         if self.state.path is None:
             raise ConfigError([f"{self.profile.source}: the scan needs a scan plan "
                                "(planner slot)"])
@@ -390,8 +391,7 @@ class Engine:
                 from autobiopsy.imaging import detections_to_points
 
                 self.state.target_points.append(detections_to_points(frame, dets))
-            self.recorder.frame(frame, dets, save == "all" or (save == "detections" and
-                                                               bool(dets)))
+            recorder.frame(frame, dets, save == "all" or (save == "detections" and bool(dets)))
             self.registry.notify("autobiopsy_frame_acquired", frame=frame, detections=dets,
                                  run_id=self.run_id)
 
@@ -455,7 +455,7 @@ class Engine:
             raise ConfigError([f"{self.profile.source}: needle planning needs a skin patch"])
         done = 0
         for lesion in self._targets():
-            self._timed(f"needle[{lesion.label}]", lambda les=lesion: self._one_needle(les))
+            self._timed(f"needle[{lesion.label}]", functools.partial(self._one_needle, lesion))
             done += 1
         errors = [r.error_m for r in self.report.results]
         return {"lesions_targeted": done,

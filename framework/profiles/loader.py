@@ -83,7 +83,9 @@ def load_raw(path: str | Path, _seen: tuple[Path, ...] = ()) -> tuple[dict[str, 
                            f"(looked for {parent_path})"])
     base, base_map = load_raw(parent_path, (*_seen, resolved))
     merged = _merge(base, data, base_map, smap, ())
-    base_map.origins[()] = smap.origins.get((), base_map.origins.get(()))  # type: ignore[arg-type]
+    top = smap.origins.get(())
+    if top is not None:
+        base_map.origins[()] = top
     return merged, base_map
 
 
