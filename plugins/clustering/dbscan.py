@@ -1,0 +1,47 @@
+"""``dbscan``: the paper's clusterer (Section II-D), scikit-learn's DBSCAN with ε and γ.
+
+Points are voxel-averaged first (:class:`~.common.VoxelConfig`); each voxel is weighted by the
+raw points it stands for (``sample_weight``), so ``min_samples`` γ keeps counting raw target
+points as in the paper. A lesion's membership strength is 1 for core points and 0.5 for border
+points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+from sklearn.cluster import DBSCAN
+
+from autobiopsy.lesions import Downsampled
+from autobiopsy.plugins.clustering.common import VoxelClusterer, VoxelConfig
+
+
+class DbscanConfig(VoxelConfig):
+    """Parameters of ``dbscan``.
+
+    Attributes:
+        eps_mm: ε, the neighbourhood radius, millimetres.
+        min_samples: γ, the (weighted) number of points within ε that makes a core point.
+        weighted: weight each voxel by the raw points it stands for (False: count voxels).
+    """
+
+    eps_mm: float = Field(default=2.5, gt=0.0)
+    min_samples: int = Field(default=20, ge=1)
+    weighted: bool = True
+
+
+class DbscanClusterer(VoxelClusterer):
+    """DBSCAN on voxel-averaged target points."""
+
+    config: DbscanConfig
+
+    def _label(self, ds: Downsampled) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        cfg = self.config
+        model = DBSCAN(eps=cfg.eps_mm / 1000.0, min_samples=cfg.min_samples)
+        labels = model.fit_predict(ds.points,
+                                   sample_weight=ds.weights if cfg.weighted else None)
+        probs = np.full(len(ds), 0.5)
+        probs[model.core_sample_indices_] = 1.0
+        probs[labels < 0] = 0.0
+        return labels.astype(np.int64), probs
