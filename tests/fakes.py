@@ -301,6 +301,8 @@ class FakeDetector(_Faulty, LesionDetector):
 
     def detect(self, frame: UltrasoundFrame) -> list[Detection]:
         self._call("detector.detect")
+        if min(frame.image.shape) < 300:
+            return []
         px = np.array([[256, 250], [257, 250], [256, 251]], dtype=np.int32)
         return [Detection(center_px=np.array([256.0, 250.0]), radius_px=30.0, score=0.9,
                           pixels=px, frame_index=frame.index)]
@@ -314,6 +316,8 @@ class FakeClusterer(_Faulty, Clusterer):
 
     def cluster(self, points: np.ndarray) -> ClusterResult:
         self._call("clusterer.cluster")
+        if len(points) == 0:
+            raise ClusteringFailed("no points")
         c = points.mean(axis=0)
         les = Lesion(label=0, centroid=c, extent=np.ptp(points, axis=0),
                      point_count=len(points), confidence=1.0)
