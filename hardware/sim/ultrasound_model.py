@@ -1,0 +1,529 @@
+"""B-mode image formation for a convex probe: a fast convolution model in the scan-line domain.
+
+No pybullet here: :class:`BModeSimulator` renders a frame from a tissue function and a probe
+pose, so it works with or without a simulated world (the DETECTION benchmarks use it with a
+bare :class:`~autobiopsy.hardware.sim.phantom.Phantom`).
+
+Image formation (see ``docs/simulation.md``, "Ultrasound image formation"):
+
+1. Scan lines of a convex array: the apex (centre of curvature) lies ``radius_m`` behind the
+   face centre, on the probe axis; line ``i`` leaves the face at angle ``θ_i`` and sample ``j``
+   lies ``r_j`` beyond the face along it. Frame U: origin at the face centre, z into tissue,
+   x lateral, y elevation.
+2. Tissue (echogenicity, attenuation, air) is sampled on a coarser copy of that grid at a few
+   elevational offsets across the slice thickness and averaged (partial volume), at the
+   *reference* tissue coordinates ``p − displacement(p)`` so compression moves the echoes.
+3. Speckle: a fixed complex Gaussian scatterer field, looked up through a hash of the integer
+   voxel coordinates of the reference point (so the same tissue always gives the same speckle,
+   without storing a grid), times the echogenicity amplitude.
+4. A separable Gaussian point-spread function (axial σ, lateral σ at the focus, constant in
+   angle so the beam widens with depth), then the envelope.
+5. Round-trip attenuation accumulated along each line (shadowing behind attenuating targets,
+   enhancement behind weakly attenuating ones), time-gain compensation for a nominal tissue,
+   total blocking behind air, and coupling: lines whose face position is out of contact are
+   dark.
+6. Additive electronic noise, 50 dB log compression, then scan conversion to the Cartesian
+   image with precomputed ``cv2.remap`` tables.
+
+Output geometry is that of :class:`autobiopsy.model.UltrasoundFrame`: pixel ``(x, y)`` lies at
+lateral ``(x − 256)·Sx`` and depth ``y·Sy`` in U. Pixels no scan line covers are 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from autobiopsy.devices import NeedleTruth
+from autobiopsy.errors import ConfigError
+from autobiopsy.hardware.sim.error_model import UltrasoundNoise
+from autobiopsy.tool import ProbeGeometry
+
+__all__ = [
+    "BModeSettings",
+    "BModeSimulator",
+    "DisplacementFn",
+    "FootprintFn",
+    "TissueFn",
+    "TissueLike",
+]
+
+F32 = np.ndarray  # float32 arrays (cv2 returns untyped arrays)
+
+
+class TissueLike(Protocol):
+    """What a tissue function returns for N points (``Phantom.tissue``'s ``TissueSample``).
+
+    Attributes:
+        label: (N,) integer labels: 0 air, 1 soft tissue, 2 agar, 10 + k lesion k.
+        echogenicity: (N,) linear backscatter amplitude factor (soft tissue ≈ 1).
+        attenuation_db_cm_mhz: (N,) attenuation coefficient, dB/(cm·MHz).
+    """
+
+    @property
+    def label(self) -> np.ndarray: ...
+
+    @property
+    def echogenicity(self) -> np.ndarray: ...
+
+    @property
+    def attenuation_db_cm_mhz(self) -> np.ndarray: ...
+
+
+TissueFn = Callable[[np.ndarray], TissueLike]
+"""``tissue_fn(points_b (N, 3) metres) -> TissueLike`` at reference (undeformed) positions."""
+DisplacementFn = Callable[[np.ndarray], np.ndarray]
+"""``displacement_fn(points_b (N, 3)) -> (N, 3)`` metres; point p shows tissue at p − u(p)."""
+FootprintFn = Callable[[np.ndarray], np.ndarray]
+"""``footprint_fn(lateral_u (K,) metres) -> (K,) bool``: face positions touching the skin."""
+
+
+class BModeSettings(BaseModel):
+    """Imaging parameters of the simulated scanner (not error terms: those are in
+    :class:`~autobiopsy.hardware.sim.error_model.UltrasoundNoise`).
+
+    Attributes:
+        frequency_mhz: centre frequency (C5-2: 2–5 MHz), used for attenuation.
+        n_lines: scan lines across the sector.
+        n_samples: samples per line over the probe's imaging depth.
+        tissue_decimation: (lines, samples) step of the coarser grid on which tissue,
+            attenuation and displacement are sampled (they vary slowly; speckle does not).
+        elevation_samples: tissue samples across the slice thickness (partial volume).
+        axial_psf_sd_m: axial PSF standard deviation (resolution 0.4–0.7 mm at 3.5 MHz).
+        lateral_psf_sd_m: lateral PSF standard deviation at ``focus_depth_m``; constant in
+            angle, so it grows with depth like a diverging beam.
+        focus_depth_m: depth at which the lateral PSF has ``lateral_psf_sd_m``.
+        speckle_voxel_m: edge of the scatterer voxels (one complex scatterer per voxel).
+        tgc_db_cm_mhz: attenuation the time-gain compensation undoes (nominal tissue).
+        dynamic_range_db: log-compression range mapped to 0–255.
+        tissue_level_db: mean power of unit-echogenicity tissue relative to white, dB.
+        gel_depth_m: on coupled lines, air this close to the face counts as coupling gel.
+        target_echogenicity: if set, replaces the echogenicity of lesion labels (≥ 10):
+            above 1 hyperechoic (foam), below 1 hypoechoic. None: the tissue function's value.
+        needle_echogenicity: amplitude of the needle's specular echo (relative to tissue 1).
+        needle_radius_m: apparent half-width of the needle echo in the plane.
+        needle_shadow: amplitude attenuation per metre of needle echo weight behind it
+            (acoustic shadow), nepers per sample-weight.
+        clutter_cell_m: cell size of the fixed echo-clutter field (bright blobs).
+        clutter_probability: share of cells holding a bright blob.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    frequency_mhz: float = Field(default=3.5, gt=0)
+    n_lines: int = Field(default=128, ge=8, le=1024)
+    n_samples: int = Field(default=512, ge=16, le=4096)
+    tissue_decimation: tuple[int, int] = (2, 4)
+    elevation_samples: int = Field(default=3, ge=1, le=9)
+    axial_psf_sd_m: float = Field(default=0.00035, gt=0)
+    lateral_psf_sd_m: float = Field(default=0.0010, gt=0)
+    focus_depth_m: float = Field(default=0.050, ge=0)
+    speckle_voxel_m: float = Field(default=0.0002, gt=0)
+    tgc_db_cm_mhz: float = Field(default=0.5, ge=0)
+    dynamic_range_db: float = Field(default=50.0, gt=0)
+    tissue_level_db: float = Field(default=-25.0, le=0)
+    gel_depth_m: float = Field(default=0.003, ge=0)
+    target_echogenicity: float | None = Field(default=None, ge=0)
+    needle_echogenicity: float = Field(default=8.0, ge=0)
+    needle_radius_m: float = Field(default=0.0006, gt=0)
+    needle_shadow: float = Field(default=0.15, ge=0)
+    clutter_cell_m: float = Field(default=0.008, gt=0)
+    clutter_probability: float = Field(default=0.08, ge=0, le=1)
+
+
+# --- hashing of integer voxel coordinates ---------------------------------------------------
+_P1, _P2, _P3 = np.uint32(73856093), np.uint32(19349663), np.uint32(83492791)
+_OFFSET = 65536.0  # voxel offset so truncation is floor for |p| < 13 m at 0.2 mm voxels
+_TABLE_BITS = 12
+
+
+def _mix(h: NDArray[np.uint32]) -> NDArray[np.uint32]:
+    """In-place 32-bit avalanche (lowbias32 finaliser)."""
+    h ^= h >> np.uint32(16)
+    h *= np.uint32(0x7FEB352D)
+    h ^= h >> np.uint32(15)
+    h *= np.uint32(0x846CA68B)
+    h ^= h >> np.uint32(16)
+    return h
+
+
+def _hash3(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> NDArray[np.uint32]:
+    """32-bit hash of integer voxel coordinates given as three same-shape integer arrays
+    (wrapped to 32 bits; contiguous arrays are fastest)."""
+    h = ix.astype(np.uint32) * _P1
+    h ^= iy.astype(np.uint32) * _P2
+    h ^= iz.astype(np.uint32) * _P3
+    h ^= np.uint32(seed & 0xFFFFFFFF)
+    return _mix(h)
+
+
+def _gauss_kernel(sd: float) -> F32:
+    """Normalised 1-D Gaussian kernel with standard deviation ``sd`` samples (≥ 3 taps)."""
+    half = max(1, int(np.ceil(3.0 * sd)))
+    x = np.arange(-half, half + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / max(sd, 1e-6)) ** 2)
+    return (k / k.sum()).astype(np.float32)
+
+
+class BModeSimulator:
+    """Renders 512 × 512 B-mode frames of a convex probe.
+
+    Args:
+        probe: probe geometry (radius, sector angle, depth, slice thickness, footprint).
+        noise: the error model's ultrasound terms (speckle on/off, noise floor, echo clutter).
+        seed: fixes the scatterer field, the clutter field and the noise sequence.
+        shape: output (height, width) in pixels.
+        spacing_mm: output pixel size (Sx lateral, Sy axial) in millimetres.
+        settings: imaging parameters; defaults are C5-2-like at 3.5 MHz.
+
+    Building precomputes the scan-line grid and the remap tables (a few ms); ``render`` then
+    costs a few ms per frame.
+    """
+
+    def __init__(
+        self,
+        probe: ProbeGeometry | None = None,
+        noise: UltrasoundNoise | None = None,
+        seed: int = 0,
+        shape: tuple[int, int] = (512, 512),
+        spacing_mm: tuple[float, float] = (0.2, 0.2),
+        settings: BModeSettings | None = None,
+    ) -> None:
+        self.probe = probe if probe is not None else ProbeGeometry()
+        self.noise = noise if noise is not None else UltrasoundNoise()
+        self.settings = settings if settings is not None else BModeSettings()
+        self.seed = int(seed)
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.spacing_mm = (float(spacing_mm[0]), float(spacing_mm[1]))
+        s = self.settings
+        dl, ds = s.tissue_decimation
+        if dl < 1 or ds < 1 or s.n_lines % dl or s.n_samples % ds:
+            raise ConfigError([f"tissue_decimation {s.tissue_decimation} must divide "
+                               f"(n_lines, n_samples) = ({s.n_lines}, {s.n_samples})"])
+        self._rng = np.random.default_rng(np.random.SeedSequence([self.seed & 0xFFFFFFFF, 7]))
+        self._build_grid()
+        self._build_speckle()
+        self._build_remap()
+        self._build_noise()
+
+    # --- precomputation -----------------------------------------------------------------
+    def _build_grid(self) -> None:
+        s, p = self.settings, self.probe
+        L, S = s.n_lines, s.n_samples
+        half = p.field_of_view_rad / 2.0
+        self.line_angles = np.linspace(-half, half, L)
+        self.d_theta = float(self.line_angles[1] - self.line_angles[0])
+        self.sample_depths = np.linspace(0.0, p.depth_m, S)
+        self.d_r = float(self.sample_depths[1] - self.sample_depths[0])
+        R = p.radius_m
+        #: lateral position (m, along U x) where each line leaves the face.
+        self.line_lateral_m = R * np.sin(self.line_angles)
+        self._fine_u = self._grid_points(np.arange(L, dtype=float), np.arange(S, dtype=float))
+        dl, ds = s.tissue_decimation
+        self._coarse_shape = (L // dl, S // ds)
+        # Coarse grid at the fine-grid fractional indices cv2.resize maps its centres to.
+        li = (np.arange(L // dl) + 0.5) * dl - 0.5
+        si = (np.arange(S // ds) + 0.5) * ds - 0.5
+        coarse = self._grid_points(li, si)
+        n = s.elevation_samples
+        t = p.elevation_thickness_m
+        self.elevation_offsets_m = (np.arange(n) + 0.5) / n * t - t / 2.0 if n > 1 else np.zeros(1)
+        stack = np.repeat(coarse[None], n, axis=0)
+        stack[:, :, 1] = self.elevation_offsets_m[:, None]
+        # (n·Nc, 1, 3) float64, elevation-major, and (Nc, 1, 3) in the image plane (the
+        # layout cv2.transform wants: a transposed numpy matmul is ~50x slower).
+        self._coarse_u = np.ascontiguousarray(stack.reshape(-1, 1, 3))
+        self._coarse_centre_u = np.ascontiguousarray(coarse.reshape(-1, 1, 3))
+        self._coarse_depth = np.repeat(
+            (si * self.d_r)[None, :], L // dl, axis=0).astype(np.float32)
+        # TGC (dB, round trip) per fine sample, applied on the coarse grid.
+        self._tgc_db_coarse = (2.0 * s.tgc_db_cm_mhz * s.frequency_mhz
+                               * self._coarse_depth * 100.0).astype(np.float32)
+
+    def _grid_points(self, line_idx: np.ndarray, sample_idx: np.ndarray) -> np.ndarray:
+        """U-frame points (len(line_idx)·len(sample_idx), 3) of fractional grid indices."""
+        R = self.probe.radius_m
+        th = self.line_angles[0] + line_idx * self.d_theta
+        rr = R + sample_idx * self.d_r
+        x = np.sin(th)[:, None] * rr[None, :]
+        z = np.cos(th)[:, None] * rr[None, :] - R
+        pts = np.zeros((len(line_idx), len(sample_idx), 3))
+        pts[..., 0] = x
+        pts[..., 2] = z
+        return pts.reshape(-1, 3)
+
+    def _build_speckle(self) -> None:
+        s = self.settings
+        L, S = s.n_lines, s.n_samples
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed & 0xFFFFFFFF, 11]))
+        table = (rng.standard_normal((1 << _TABLE_BITS, 2)) / np.sqrt(2.0)).astype(np.float32)
+        # PSF in samples: axial along a line, lateral in line units (constant angle).
+        self._k_ax = _gauss_kernel(s.axial_psf_sd_m / self.d_r)
+        sd_theta = s.lateral_psf_sd_m / (self.probe.radius_m + s.focus_depth_m)
+        self._k_lat = _gauss_kernel(sd_theta / self.d_theta)
+        # Normalise so unit-echogenicity speckle has unit mean power after the PSF.
+        gain = float(np.sum(self._k_ax.astype(np.float64) ** 2)
+                     * np.sum(self._k_lat.astype(np.float64) ** 2))
+        table /= np.float32(np.sqrt(gain))
+        self._table_re = np.ascontiguousarray(table[:, 0])
+        self._table_im = np.ascontiguousarray(table[:, 1])
+        self._fine_u32 = self._fine_u.astype(np.float32).reshape(L * S, 1, 3)
+        self._fine_x = self._fine_u[:, 0].copy()
+        self._fine_z = self._fine_u[:, 2].copy()
+
+    def _build_remap(self) -> None:
+        H, W = self.shape
+        sx, sy = self.spacing_mm[0] * 1e-3, self.spacing_mm[1] * 1e-3
+        R = self.probe.radius_m
+        xs = (np.arange(W) - W / 2.0) * sx
+        zs = np.arange(H) * sy
+        X, Z = np.meshgrid(xs, zs)
+        rho = np.hypot(X, Z + R)
+        theta = np.arctan2(X, Z + R)
+        col = (rho - R) / self.d_r  # sample index
+        row = (theta - self.line_angles[0]) / self.d_theta  # line index
+        L, S = self.settings.n_lines, self.settings.n_samples
+        inside = (col >= 0) & (col <= S - 1) & (row >= 0) & (row <= L - 1)
+        self.sector_mask = inside
+        col = np.where(inside, col, -10.0).astype(np.float32)
+        row = np.where(inside, row, -10.0).astype(np.float32)
+        # Float maps: as fast as fixed-point ones here, and exact.
+        self._map1, self._map2 = col, row
+
+    def _build_noise(self) -> None:
+        L, S = self.settings.n_lines, self.settings.n_samples
+        db = self.noise.electronic_noise_db
+        self._noise_bank: F32 | None = None
+        if db is None:
+            return
+        # Noise amplitude relative to white: complex Gaussian with power 10^(db/10) of white.
+        white = self._white_power()
+        sd = np.sqrt(white * 10.0 ** (db / 10.0) / 2.0)
+        bank = self._rng.standard_normal(3 * L * S).astype(np.float32)
+        self._noise_bank = (bank * np.float32(sd)).astype(np.float32)
+
+    def _white_power(self) -> float:
+        return float(10.0 ** (-self.settings.tissue_level_db / 10.0))
+
+    # --- rendering ----------------------------------------------------------------------
+    def render(
+        self,
+        tissue_fn: TissueFn,
+        T_B_U: np.ndarray,
+        displacement_fn: DisplacementFn | None = None,
+        footprint_fn: FootprintFn | None = None,
+        needle: NeedleTruth | None = None,
+    ) -> np.ndarray:
+        """One B-mode frame (H, W) uint8 from the probe at ``T_B_U`` (4 × 4, metres).
+
+        Args:
+            tissue_fn: tissue at reference positions, base frame B.
+            T_B_U: true probe pose in the base frame.
+            displacement_fn: tissue displacement (B, metres) under the probe; None: rigid.
+            footprint_fn: which lateral face positions touch the skin; None: coupling is
+                decided by the tissue under the face (air there means no contact).
+            needle: the physical needle (base frame); drawn where it is near the plane.
+        """
+        s = self.settings
+        L, S = s.n_lines, s.n_samples
+        T = np.asarray(T_B_U, dtype=np.float64)
+        M = np.ascontiguousarray(T[:3, :4])
+
+        # 1. Coarse grid: displacement (image plane) and tissue across the slice.
+        centre_b = cv2.transform(self._coarse_centre_u, M).reshape(-1, 3)
+        u_c: np.ndarray | None = None
+        if displacement_fn is not None:
+            u_c = np.asarray(displacement_fn(centre_b), dtype=np.float64).reshape(-1, 3)
+        power_c, att_c, air_c = self._sample_tissue(tissue_fn, M, u_c)
+        if self.noise.echo_clutter > 0 and s.clutter_probability > 0:
+            ref = centre_b if u_c is None else centre_b - u_c
+            power_c *= self._clutter(ref).reshape(power_c.shape)
+
+        # 2. Amplitude gain on the coarse grid, then everything smooth to the fine grid.
+        gain_c = self._gain(att_c, air_c, footprint_fn is not None)
+        size = (S, L)
+        echo_f = cv2.resize(cv2.sqrt(power_c), size, interpolation=cv2.INTER_LINEAR)
+        gain_f: np.ndarray = cv2.resize(gain_c, size, interpolation=cv2.INTER_LINEAR)
+        if footprint_fn is not None:
+            coupled = np.asarray(footprint_fn(self.line_lateral_m), dtype=bool).reshape(L)
+            gain_f *= coupled.astype(np.float32)[:, None]
+
+        # 3. Scatterers at the reference position of every fine sample, × echo amplitude.
+        re: np.ndarray
+        im: np.ndarray
+        if self.noise.speckle:
+            re, im = self._scatterers(M, u_c)
+            re *= echo_f
+            im *= echo_f
+        else:
+            re, im = echo_f, np.zeros_like(echo_f)
+        if needle is not None:
+            w = self._needle_weight(T, needle)
+            if w is not None:
+                re = re + np.float32(s.needle_echogenicity) * w
+                if s.needle_shadow > 0:
+                    gain_f *= np.exp(-np.float32(s.needle_shadow)
+                                     * np.cumsum(w, axis=1, dtype=np.float32))
+
+        # 4. PSF, gain, electronic noise, envelope power.
+        re = cv2.sepFilter2D(re, cv2.CV_32F, self._k_ax, self._k_lat,
+                             borderType=cv2.BORDER_REFLECT)
+        im = cv2.sepFilter2D(im, cv2.CV_32F, self._k_ax, self._k_lat,
+                             borderType=cv2.BORDER_REFLECT)
+        re *= gain_f
+        im *= gain_f
+        if self._noise_bank is not None:
+            n = L * S
+            o1, o2 = self._rng.integers(0, len(self._noise_bank) - n, size=2)
+            re += self._noise_bank[o1:o1 + n].reshape(L, S)
+            im += self._noise_bank[o2:o2 + n].reshape(L, S)
+        power = cv2.add(cv2.multiply(re, re), cv2.multiply(im, im))
+
+        # 5. Log compression and scan conversion.
+        return self._log_and_convert(power)
+
+    def _sample_tissue(
+        self, tissue_fn: TissueFn, M: np.ndarray, u_c: np.ndarray | None
+    ) -> tuple[F32, F32, NDArray[np.bool_]]:
+        """Mean echo power, mean attenuation (dB/cm/MHz) and air mask on the coarse grid,
+        averaged over the elevational samples (partial volume)."""
+        s = self.settings
+        Lc, Sc = self._coarse_shape
+        n_el = s.elevation_samples
+        pts = cv2.transform(self._coarse_u, M).reshape(n_el, Lc * Sc, 3)
+        if u_c is not None:
+            pts -= u_c[None]
+        tissue = tissue_fn(pts.reshape(-1, 3))
+        label = np.asarray(tissue.label).reshape(n_el, Lc, Sc)
+        echo = np.asarray(tissue.echogenicity, dtype=np.float32).reshape(n_el, Lc, Sc)
+        atten = np.asarray(tissue.attenuation_db_cm_mhz, dtype=np.float32).reshape(n_el, Lc, Sc)
+        solid = label != 0
+        if s.target_echogenicity is not None:
+            echo = np.where(label >= 10, np.float32(s.target_echogenicity), echo)
+        echo = echo * solid
+        power = np.einsum("kij,kij->ij", echo, echo, dtype=np.float32) / np.float32(n_el)
+        att = np.einsum("kij,kij->ij", atten, solid.astype(np.float32),
+                        dtype=np.float32) / np.float32(n_el)
+        air = np.count_nonzero(solid, axis=0) * 2 < n_el
+        return power, att, air
+
+    def _gain(self, att_c: F32, air_c: NDArray[np.bool_], footprint: bool) -> F32:
+        """Amplitude gain (Lc, Sc): TGC minus round-trip attenuation accumulated along each
+        line, zero behind air and on lines whose tissue starts deeper than the gel layer."""
+        s = self.settings
+        step_cm = self.d_r * s.tissue_decimation[1] * 100.0
+        # Round-trip loss from the face to each coarse sample (midpoint rule: a sample
+        # contributes half its own step), so uniform tissue at the TGC value is flat.
+        att_db = np.cumsum(att_c, axis=1, dtype=np.float32)
+        att_db -= np.float32(0.5) * att_c
+        att_db *= np.float32(2.0 * s.frequency_mhz * step_cm)
+        gain_db = self._tgc_db_coarse - att_db
+        gain: np.ndarray = cv2.exp(gain_db * np.float32(np.log(10.0) / 20.0))
+        solid = (~air_c).view(np.uint8)
+        seen = np.maximum.accumulate(solid, axis=1)  # tissue met so far along the line
+        open_ = 1 - np.maximum.accumulate(air_c.view(np.uint8) & seen, axis=1)
+        first = np.argmax(seen, axis=1)
+        first_depth = np.where(seen[:, -1] > 0, self._coarse_depth[0, first], np.inf)
+        gel_limit = s.gel_depth_m if footprint else 0.5 * s.gel_depth_m
+        coupled = (first_depth <= gel_limit).astype(np.float32)
+        gain *= open_
+        gain *= coupled[:, None]
+        return gain.astype(np.float32, copy=False)
+
+    def _log_and_convert(self, power: F32) -> np.ndarray:
+        s = self.settings
+        white = self._white_power()
+        floor = np.float32(white * 10.0 ** (-s.dynamic_range_db / 10.0))
+        a = 255.0 / s.dynamic_range_db * 10.0 / np.log(10.0)
+        b = -a * np.log(float(floor))
+        power += floor
+        logp = cv2.log(power)
+        polar = cv2.convertScaleAbs(logp, alpha=a, beta=b)
+        return cv2.remap(polar, self._map1, self._map2, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+    def _scatterers(self, M: np.ndarray, u_c: np.ndarray | None) -> tuple[F32, F32]:
+        """Complex scatterer amplitudes (real, imaginary), each (L, S), at the fine samples'
+        reference positions: a table lookup through the hash of their voxel coordinates."""
+        s = self.settings
+        L, S = s.n_lines, s.n_samples
+        inv_h = 1.0 / s.speckle_voxel_m
+        Mv = M * inv_h
+        Mv[:, 3] += _OFFSET
+        # One 1-row transform per axis gives contiguous planes (cheaper than cv2.split).
+        planes: list[np.ndarray] = [cv2.transform(self._fine_u32, Mv[k:k + 1]).reshape(L, S)
+                                    for k in range(3)]
+        if u_c is not None:
+            Lc, Sc = self._coarse_shape
+            for k in range(3):
+                u_k = np.ascontiguousarray(u_c[:, k] * inv_h, dtype=np.float32).reshape(Lc, Sc)
+                planes[k] -= cv2.resize(u_k, (S, L), interpolation=cv2.INTER_LINEAR)
+        ix, iy, iz = (pl.astype(np.int32) for pl in planes)
+        h = _hash3(ix, iy, iz, self.seed)
+        idx = (h >> np.uint32(32 - _TABLE_BITS)).astype(np.intp)
+        return np.take(self._table_re, idx), np.take(self._table_im, idx)
+
+    def _clutter(self, ref_b: np.ndarray) -> F32:
+        """Power factor (N,) of the fixed echo-clutter field: bright spherical blobs (radius
+        12–30 % of a cell) at hashed positions inside a hashed share of the cells."""
+        s = self.settings
+        q = np.ascontiguousarray(ref_b.T, dtype=np.float32)
+        q *= np.float32(1.0 / s.clutter_cell_m)
+        q += np.float32(_OFFSET)
+        qx, qy, qz = q
+        ix, iy, iz = qx.astype(np.int32), qy.astype(np.int32), qz.astype(np.int32)
+        h = _hash3(ix, iy, iz, self.seed ^ 0x5BD1E995)
+        chosen = np.flatnonzero(h < np.uint32(s.clutter_probability * 4294967295.0))
+        out = np.ones(len(ref_b), np.float32)
+        if len(chosen) == 0:
+            return out
+        hc = _mix(h[chosen] ^ np.uint32(0x9E3779B9))
+        scale = np.float32(0.4 / 255.0)
+        cx = (hc & np.uint32(0xFF)).astype(np.float32) * scale + np.float32(0.3)
+        cy = ((hc >> np.uint32(8)) & np.uint32(0xFF)).astype(np.float32) * scale + np.float32(0.3)
+        cz = ((hc >> np.uint32(16)) & np.uint32(0xFF)).astype(np.float32) * scale + np.float32(0.3)
+        radius = np.float32(0.12) + ((hc >> np.uint32(24)) & np.uint32(0xF)).astype(
+            np.float32) * np.float32(0.18 / 15.0)
+        strength = np.float32(1.0) + (hc >> np.uint32(28)).astype(np.float32) * np.float32(0.2)
+        d2 = ((qx[chosen] - ix[chosen] - cx) ** 2 + (qy[chosen] - iy[chosen] - cy) ** 2
+              + (qz[chosen] - iz[chosen] - cz) ** 2)
+        inside = np.clip(1.0 - d2 / (radius * radius), 0.0, 1.0)
+        boost = 1.0 + np.float32(self.noise.echo_clutter) * strength * inside
+        out[chosen] = boost * boost
+        return out
+
+    def _needle_weight(self, T_B_U: np.ndarray, needle: NeedleTruth) -> F32 | None:
+        """Needle echo weight (L, S) in [0, 1]: Gaussian in the in-plane distance to the needle
+        segment and in its elevational offset (beam profile with FWHM = slice thickness)."""
+        s, p = self.settings, self.probe
+        T_U_B = np.linalg.inv(T_B_U)
+        a = T_U_B[:3, :3] @ needle.base + T_U_B[:3, 3]
+        b = T_U_B[:3, :3] @ needle.tip + T_U_B[:3, 3]
+        d = b - a
+        dd = float(d[0] ** 2 + d[2] ** 2)
+        if dd < 1e-12:
+            return None
+        sd_el = max(p.elevation_thickness_m, 1e-4) / 2.355
+        if min(abs(a[1]), abs(b[1])) > 4 * sd_el and a[1] * b[1] > 0:
+            return None  # entirely out of the slice
+        L, S = s.n_lines, s.n_samples
+        px, pz = self._fine_x, self._fine_z
+        tt = np.clip(((px - a[0]) * d[0] + (pz - a[2]) * d[2]) / dd, 0.0, 1.0)
+        r2 = (px - (a[0] + tt * d[0])) ** 2 + (pz - (a[2] + tt * d[2])) ** 2
+        qy = a[1] + tt * d[1]
+        w = np.exp(-0.5 * r2 / s.needle_radius_m ** 2 - 0.5 * qy * qy / sd_el ** 2)
+        return w.astype(np.float32).reshape(L, S)
+
+    # --- geometry helpers ---------------------------------------------------------------
+    def pixel_of_u(self, points_u: np.ndarray) -> np.ndarray:
+        """Image pixel (x, y) of points in U (N, 3) projected onto the image plane."""
+        P = np.atleast_2d(np.asarray(points_u, dtype=float))
+        W = self.shape[1]
+        x = P[:, 0] * 1e3 / self.spacing_mm[0] + W / 2.0
+        y = P[:, 2] * 1e3 / self.spacing_mm[1]
+        return np.stack([x, y], axis=1)
