@@ -82,7 +82,7 @@ def test_failure_in_scan_stops_arm_keeps_data_and_names_the_step(registry, write
 def test_failure_during_insertion_retracts_the_needle(registry, write_profile, tmp_path):
     _, report = run(registry, write_profile, tmp_path, evaluator={"fail": True})
     assert report.status == "failed"
-    assert report.failed_step == "needles"
+    assert report.failed_step == "needle[0]"
     assert report.error_type == "EvaluationFailed"
     assert report.safe_actions == ["arm stopped", "needle retracted"]
     j = fakes.JOURNAL
@@ -90,7 +90,7 @@ def test_failure_during_insertion_retracts_the_needle(registry, write_profile, t
     # the insertion happened and is recorded even though evaluation failed
     assert len(report.insertions) == 1
     failed = [s for s in report.steps if s.status == "failed"]
-    assert [s.step for s in failed] == ["needle[0]", "needles"]
+    assert [s.step for s in failed] == ["needles", "needle[0]"]
 
 
 def test_device_timeout_is_reported_not_raised(registry, write_profile, tmp_path):

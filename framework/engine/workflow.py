@@ -104,6 +104,7 @@ class Engine:
         self.report = TrialReport(profile=profile.name, seed=profile.seed,
                                   started=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         self._t0 = 0.0
+        self._failed_at: str | None = None
         self.recorder: RunRecorder | None = None
 
     # --- public ---------------------------------------------------------------------------
@@ -180,6 +181,8 @@ class Engine:
             record.status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
             record.error_type = type(exc).__name__
             record.error = str(exc) or type(exc).__name__
+            if self._failed_at is None:
+                self._failed_at = step
             raise
         finally:
             record.wall_s = time.perf_counter() - t0
@@ -199,7 +202,7 @@ class Engine:
 
     def _fail(self, step: str | None, exc: BaseException, interrupted: bool = False) -> None:
         self.report.status = "interrupted" if interrupted else "failed"
-        self.report.failed_step = step
+        self.report.failed_step = self._failed_at or step
         self.report.error_type = type(exc).__name__
         self.report.error = str(exc) or type(exc).__name__
         log.error("%s in step %s: %s", self.report.error_type, step, self.report.error)
