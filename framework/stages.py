@@ -16,6 +16,8 @@ from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
+from pydantic import BaseModel
+
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm
 from autobiopsy.model import (
@@ -36,7 +38,6 @@ from autobiopsy.model import (
 )
 from autobiopsy.model import Registration as RegistrationResult
 from autobiopsy.tool import ToolModel
-from pydantic import BaseModel
 
 
 class Stage(abc.ABC):  # noqa: B024 - a marker base; kinds declare the methods

@@ -12,9 +12,10 @@ beam into the tissue, x along the image columns (lateral), y normal to the image
 from __future__ import annotations
 
 import numpy as np
+from pydantic import Field
+
 from autobiopsy.arrays import Vec3
 from autobiopsy.model import Pose, Record
-from pydantic import Field
 
 
 class ProbeGeometry(Record):
