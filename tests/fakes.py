@@ -329,9 +329,9 @@ class FakeNeedlePlanner(_Faulty, NeedlePlanner):
 
     def plan(self, lesion: Lesion, patch: SkinPatch, tool: ToolModel) -> NeedlePlan:
         self._call("needle_planner.plan")
-        probe = Pose.from_rt(tf.rotx(np.pi), lesion.centroid + [0, 0, 0.05], child="U")
+        probe = Pose.from_rt(tf.rotx(np.pi), lesion.centroid + np.array([0, 0, 0.05]), child="U")
         return NeedlePlan(lesion_label=lesion.label, probe_pose=probe, target=lesion.centroid,
-                          insertion_point=lesion.centroid + [0, 0, 0.05], angle_rad=0.6,
+                          insertion_point=lesion.centroid + np.array([0, 0, 0.05]), angle_rad=0.6,
                           depth_m=0.06)
 
 

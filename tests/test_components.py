@@ -19,7 +19,7 @@ def test_create_validates_params(registry):
     assert det.config.fail_after == 2
     with pytest.raises(ConfigError, match="fial"):
         autobiopsy.create("detector", "fake", fial=True)
-    with pytest.raises(PluginError, match="installed: .*fake"):
+    with pytest.raises(PluginError, match=r"installed: .*fake"):
         autobiopsy.create("detector", "nope")
     with pytest.raises(PluginError, match="unknown kind"):
         autobiopsy.create("detectr", "fake")

@@ -26,7 +26,7 @@ def run(registry: Registry, write_profile: Any, tmp_path: Path,
 
 
 def test_full_run_follows_the_papers_order(registry, write_profile, tmp_path):
-    engine, report = run(registry, write_profile, tmp_path)
+    _, report = run(registry, write_profile, tmp_path)
     assert report.status == "completed", report.error
     steps = [s.step for s in report.steps]
     assert steps[:2] == ["build", "connect"]
@@ -60,7 +60,7 @@ def test_every_step_is_timed_on_both_clocks(registry, write_profile, tmp_path):
 def test_failure_in_scan_stops_arm_keeps_data_and_names_the_step(registry, write_profile,
                                                                  tmp_path):
     # the controller fails on its 3rd move: camera pose, waypoint 0, then waypoint 1
-    engine, report = run(registry, write_profile, tmp_path, controller={"fail_after": 3})
+    _, report = run(registry, write_profile, tmp_path, controller={"fail_after": 3})
     assert report.status == "failed"
     assert report.failed_step == "scan"
     assert report.error_type == "ForceLimitExceeded"
