@@ -20,7 +20,7 @@ everything a torque controller needs in one pass.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -149,7 +149,7 @@ class RobotModel:
         self.q_min = np.asarray(description.q_min, dtype=float)
         self.q_max = np.asarray(description.q_max, dtype=float)
         self.home_q = np.asarray(description.home_q, dtype=float)
-        self._J6 = np.zeros((6, self.n))
+        self._lower = np.tril_indices(self.n, -1)
 
     # --- ordering -----------------------------------------------------------------------
     def _to_model(self, q: ArrayLike) -> FloatArray:
@@ -210,6 +210,12 @@ class RobotModel:
         return out
 
     # --- dynamics -----------------------------------------------------------------------
+    def _symmetric(self, M_upper: FloatArray) -> FloatArray:
+        # pinocchio's CRBA fills the upper triangle only.
+        M = np.array(M_upper)
+        M[self._lower] = M.T[self._lower]
+        return M
+
     def gravity(self, q: ArrayLike) -> FloatArray:
         """(n,) gravity torques g(q), N·m (gravity along −z of the URDF root)."""
         g = pin.computeGeneralizedGravity(self.model, self.data, self._to_model(q))
@@ -222,8 +228,7 @@ class RobotModel:
 
     def mass(self, q: ArrayLike) -> FloatArray:
         """(n, n) symmetric joint-space inertia matrix M(q)."""
-        M = pin.crba(self.model, self.data, self._to_model(q))
-        M = np.triu(M) + np.triu(M, 1).T
+        M = self._symmetric(pin.crba(self.model, self.data, self._to_model(q)))
         return M if self._perm is None else M[np.ix_(self._perm, self._perm)]
 
     def update(self, q: ArrayLike, dq: ArrayLike,
@@ -236,8 +241,7 @@ class RobotModel:
                                                    self.flange_frame).homogeneous)
         J = self._from_model_cols(self._jac_to_base(
             pin.getFrameJacobian(self.model, self.data, self.flange_frame, _LWA)))
-        M = self.data.M
-        M = np.triu(M) + np.triu(M, 1).T
+        M = self._symmetric(self.data.M)
         nle = self.data.nle.copy()
         if self._perm is not None:
             M = M[np.ix_(self._perm, self._perm)]
@@ -267,8 +271,8 @@ class RobotModel:
         """Joint positions (rad) that put the flange (or the tool frame) at ``target``.
 
         Damped least squares with joint limits, starting from ``q0`` (default: home) and
-        pulling towards it in the null space; tries ``options.restarts`` other starts (home,
-        mid-range) if that fails.
+        pulling towards it in the null space; if that fails, retries from ``q0`` without the
+        pull, then from ``options.restarts`` other starts (home, mid-range).
 
         Raises:
             TargetUnreachable: no start converged within the tolerances.
@@ -278,12 +282,15 @@ class RobotModel:
         if T_d.shape != (4, 4):
             raise ValueError(f"target must be 4x4, got {T_d.shape}")
         off = tool_offset(tool)
-        starts = [np.asarray(q0, dtype=float) if q0 is not None else self.home_q]
+        first = np.asarray(q0, dtype=float) if q0 is not None else self.home_q
+        free = replace(opt, posture_gain=0.0)
+        # The posture pull can hold a joint on its limit; retry without it, then elsewhere.
+        attempts = [(first, opt), (first, free)]
         extra = [self.home_q, 0.5 * (self.q_min + self.q_max)]
-        starts += extra[: opt.restarts]
+        attempts += [(start, free) for start in extra[: opt.restarts]]
         best_err = np.inf
-        for start in starts:
-            q, err = self._dls(T_d, start, off, opt)
+        for start, attempt in attempts:
+            q, err = self._dls(T_d, start, off, attempt)
             if q is not None:
                 return q
             best_err = min(best_err, err)
@@ -315,9 +322,10 @@ class RobotModel:
             JJt = J @ J.T
             JJt[np.diag_indices(6)] += lam2
             dq = J.T @ np.linalg.solve(JJt, e)
-            # Secondary task: stay near the start posture (null space of J).
-            J_pinv = J.T @ np.linalg.inv(JJt)
-            dq += (eye - J_pinv @ J) @ (opt.posture_gain * (rest - q))
+            # Secondary task: stay near the start posture, in the exact null space of J.
+            if opt.posture_gain > 0:
+                null = eye - np.linalg.pinv(J, rcond=1e-6) @ J
+                dq += null @ (opt.posture_gain * (rest - q))
             step = float(np.max(np.abs(dq)))
             if step > opt.max_step_rad:
                 dq *= opt.max_step_rad / step

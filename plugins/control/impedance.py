@@ -1,0 +1,330 @@
+"""``impedance`` controller: Cartesian impedance of the probe with pinocchio dynamics, and a
+contact-force loop along the probe axis.
+
+Torque law (arm with ``Capability.JOINT_TORQUE``), per control period::
+
+    e   = [p_sp − p ; log(R_sp Rᵀ)]                       pose error of the probe (B)
+    τ   = Jᵀ (K e − D J q̇)                                 Cartesian spring-damper
+        + (I − Jᵀ J⁺ᵀ) M(q) (k_n (q_n − q) − 2√k_n q̇)      null-space posture, scaled by M
+        + c(q, q̇) + g(q)                                   pinocchio nonLinearEffects
+
+with K = diag(k_t I₃, k_r I₃) in KUKA Sunrise's ranges (0–5000 N/m, 0–300 N·m/rad) and
+D = 2ζ√(K·m) from the damping ratio ζ (0.1–1.0) and a small apparent mass / inertia (the
+iiwa's tiny wrist inertias make unit-inertia rotational damping unstable at 1 kHz).
+
+The set-point ``T_sp`` follows a minimum-jerk joint trajectory between IK solutions of the
+targets (its forward kinematics; the trajectory is also the null-space posture, which keeps
+the redundant elbow and q7 where IK put them, inside the limits). For a *contact* target the
+set-point is shifted along the probe axis by an offset ``d`` that a force loop integrates,
+``ḋ = k_f (F_d − F)`` (rate-limited to the approach speed), so the probe presses with the
+desired force F_d (default 5 N) on top of the spring whatever the real skin height; for
+free-space targets ``d = 0`` and it is a plain Cartesian impedance.
+
+An arm with built-in impedance (``Capability.NATIVE_IMPEDANCE`` without ``JOINT_TORQUE``, the
+KUKA) is configured with :meth:`~autobiopsy.devices.Arm.start_impedance` instead, and the
+same shifted set-points are streamed as joint positions with
+:meth:`~autobiopsy.devices.Arm.servo_impedance_setpoint`.
+
+Every step checks the axial force against ``context.safety.force_limit_n`` (stop, then
+``ForceLimitExceeded``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+
+from autobiopsy.context import BuildContext
+from autobiopsy.devices import Arm, ArmState, Capability, ImpedanceSettings
+from autobiopsy.errors import ControlError
+from autobiopsy.kinematics import IkOptions
+from autobiopsy.model import MotionResult, Pose
+from autobiopsy.plugins.control.motion import KinematicController, MotionConfig, shifted
+from autobiopsy.plugins.control.safety import ForceWatchdog
+from autobiopsy.plugins.control.trajectory import JointSegment
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["ImpedanceConfig", "ImpedanceController"]
+
+#: Largest b_j·dt / M_jj allowed for the joint-space share b_j of the Cartesian damping.
+_DAMPING_BOUND = 0.5
+
+
+class ImpedanceConfig(MotionConfig):
+    """Parameters of the ``impedance`` controller (see :class:`MotionConfig` for the shared
+    speeds and tolerances).
+
+    Attributes:
+        stiffness_trans_n_per_m: translational stiffness k_t, N/m (Sunrise: 0–5000).
+        stiffness_rot_nm_per_rad: rotational stiffness k_r, N·m/rad (Sunrise: 0–300).
+        damping_ratio: ζ (Sunrise: 0.1–1.0, default 0.7).
+        stiffness_null: null-space stiffness; torque path: k_n in 1/s² (the torque is scaled by
+            M(q)); native path: passed to the arm (N·m/rad).
+        apparent_mass_kg: mass m in D_t = 2ζ√(k_t m).
+        apparent_inertia_kgm2: inertia in D_r = 2ζ√(k_r I).
+        desired_force_n: contact force to hold along the probe axis, N.
+        force_gain_m_per_ns: force-loop gain k_f (set-point shift rate per newton of error).
+        max_offset_m: largest set-point shift beyond a contact target along the probe axis.
+        force_tolerance_n: at a contact target, settled when |F − F_d| is below this.
+        ik_limit_margin_rad: IK solutions keep this far inside the joint limits.
+    """
+
+    stiffness_trans_n_per_m: float = Field(default=600.0, ge=0, le=5000)
+    stiffness_rot_nm_per_rad: float = Field(default=150.0, ge=0, le=300)
+    damping_ratio: float = Field(default=0.7, ge=0.1, le=1.0)
+    stiffness_null: float = Field(default=10.0, ge=0)
+    apparent_mass_kg: float = Field(default=2.0, gt=0)
+    apparent_inertia_kgm2: float = Field(default=0.02, gt=0)
+    desired_force_n: float = Field(default=5.0, ge=0)
+    force_gain_m_per_ns: float = Field(default=0.01, ge=0)
+    max_offset_m: float = Field(default=0.03, gt=0, le=0.1)
+    force_tolerance_n: float = Field(default=0.5, gt=0)
+    ik_limit_margin_rad: float = Field(default=0.05, ge=0)
+
+
+class ImpedanceController(KinematicController):
+    """Cartesian impedance control of the probe with a contact-force loop."""
+
+    config: ImpedanceConfig
+
+    def __init__(self, config: ImpedanceConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+        c = config
+        self._K = np.array([c.stiffness_trans_n_per_m] * 3 + [c.stiffness_rot_nm_per_rad] * 3)
+        d_t = 2.0 * c.damping_ratio * math.sqrt(c.stiffness_trans_n_per_m * c.apparent_mass_kg)
+        d_r = 2.0 * c.damping_ratio * math.sqrt(c.stiffness_rot_nm_per_rad
+                                                * c.apparent_inertia_kgm2)
+        self._D = np.array([d_t] * 3 + [d_r] * 3)
+        self._kn = c.stiffness_null
+        self._dn = 2.0 * math.sqrt(c.stiffness_null)
+        self._eye = np.eye(7)
+        self._ik = IkOptions(limit_margin_rad=c.ik_limit_margin_rad)
+        # Motion state carried from one move to the next (a sweep is a chain of moves).
+        self._base_q: FloatArray | None = None  # joints of the unshifted set-point
+        self._offset = 0.0  # set-point shift along the probe axis, m
+        self._in_sweep = False  # the last move ended at a contact target
+        self._native_arm: Arm | None = None
+
+    # --- public ----------------------------------------------------------------------------
+    def uses_native_impedance(self, arm: Arm) -> bool:
+        """Whether ``arm`` is driven through its built-in impedance (no torque interface)."""
+        return arm.has(Capability.NATIVE_IMPEDANCE) and not arm.has(Capability.JOINT_TORQUE)
+
+    def impedance_settings(self, arm: Arm) -> ImpedanceSettings:
+        """The built-in impedance settings this controller asks a native arm for."""
+        c = self.config
+        return ImpedanceSettings(
+            stiffness_trans_n_per_m=c.stiffness_trans_n_per_m,
+            stiffness_rot_nm_per_rad=c.stiffness_rot_nm_per_rad,
+            stiffness_null=c.stiffness_null, damping_ratio=c.damping_ratio,
+            load_mass_kg=arm.tool.mass_kg,
+            load_com_m=(float(arm.tool.com_e[0]), float(arm.tool.com_e[1]),
+                        float(arm.tool.com_e[2])))
+
+    def move_to(self, arm: Arm, target: Pose, *, contact: bool = True) -> MotionResult:
+        """Move the probe to ``target`` (``T_B^U``) under impedance; at a contact target,
+        press with ``desired_force_n`` along the probe axis.
+
+        Raises:
+            ForceLimitExceeded: the axial force passed the safety limit (arm stopped).
+            TargetUnreachable: no IK solution for the target.
+            ControlError: the arm offers neither joint torques nor built-in impedance.
+        """
+        if not self.in_workspace(target):
+            return self.skipped(arm, target)
+        native = self._prepare(arm)
+        try:
+            return self._move(arm, target, contact, native)
+        except ControlError:
+            self._in_sweep = False
+            self._base_q = None
+            raise
+
+    def release(self, arm: Arm) -> None:
+        """Leave the arm's built-in impedance mode if this controller started it."""
+        self._in_sweep = False
+        self._base_q = None
+        native = self._native_arm
+        self._native_arm = None
+        if native is not None and native is arm:
+            native.stop_impedance()
+
+    # --- motion ----------------------------------------------------------------------------
+    def _prepare(self, arm: Arm) -> bool:
+        if self.uses_native_impedance(arm):
+            if self._native_arm is not arm:
+                arm.start_impedance(self.impedance_settings(arm))
+                self._native_arm = arm
+            return True
+        if not arm.has(Capability.JOINT_TORQUE):
+            raise ControlError(f"{type(arm).__name__} offers neither joint torques nor "
+                               "built-in impedance; the impedance controller needs one")
+        return False
+
+    def _move(self, arm: Arm, target: Pose, contact: bool, native: bool) -> MotionResult:
+        cfg = self.config
+        off = self.tool_offset(arm)
+        wd = self.watchdog(arm)
+        state = arm.state()
+        t0 = state.time_s
+        T_t = np.asarray(target.matrix, dtype=float)
+        q_meas = np.asarray(state.q, dtype=float)
+        ik = self.robot(arm).ik
+        loop = _Loop(self, arm, wd, off, native, state)
+        if contact and (not self._in_sweep or self.needs_approach(arm, state, T_t)):
+            if self.needs_approach(arm, state, T_t):
+                # Free-space move to the hover pose, then down the probe axis under force
+                # control until the desired force is reached.
+                q_hover = ik(shifted(T_t, -cfg.approach_height_m), q_meas, off, self._ik)
+                loop.free(self.joint_segment(arm, q_meas, q_hover, speed_m_s=cfg.free_speed_m_s))
+                q_goal = ik(T_t, q_hover, off, self._ik)
+                self._offset = -cfg.approach_height_m
+            else:
+                # Near the target but not sliding along a sweep: start the set-point where the
+                # probe is and let the force loop find the skin.
+                q_goal = ik(T_t, q_meas, off, self._ik)
+                p = self.probe_pose_q(arm, q_meas)[:3, 3]
+                self._offset = float((p - T_t[:3, 3]) @ T_t[:3, 2])
+                loop.contact(self.joint_segment(arm, q_meas, q_goal,
+                                                speed_m_s=cfg.contact_speed_m_s))
+            budget = (cfg.approach_height_m + cfg.max_offset_m) / cfg.approach_speed_m_s
+            loop.settle_contact(q_goal, budget + cfg.settle_time_s)
+        elif contact:
+            assert self._base_q is not None
+            q_goal = ik(T_t, self._base_q, off, self._ik)
+            loop.contact(self.joint_segment(arm, self._base_q, q_goal,
+                                            speed_m_s=cfg.contact_speed_m_s))
+            loop.settle_contact(q_goal, cfg.settle_time_s)
+        else:
+            self._offset = 0.0
+            q_goal = ik(T_t, q_meas, off, self._ik)
+            loop.free(self.joint_segment(arm, q_meas, q_goal, speed_m_s=cfg.free_speed_m_s))
+            loop.settle_free(q_goal, cfg.settle_time_s)
+        state = loop.state
+        self._base_q = q_goal
+        self._in_sweep = contact and wd.last_in_contact
+        T_end = self.probe_pose_q(arm, state.q)
+        err = T_end[:3, 3] - T_t[:3, 3]
+        if contact:
+            lateral = err - (err @ T_t[:3, 2]) * T_t[:3, 2]
+            reached = (float(np.linalg.norm(lateral)) <= cfg.position_tolerance_m
+                       and wd.last_in_contact)
+        else:
+            reached = float(np.linalg.norm(err)) <= cfg.position_tolerance_m
+        return self.result(arm, state, target, wd, state.time_s - t0, reached)
+
+    # --- one control period ----------------------------------------------------------------
+    def torque(self, arm: Arm, state: ArmState, T_sp: FloatArray, q_null: FloatArray,
+               off: FloatArray) -> FloatArray:
+        """Joint torques (N·m, gravity and Coriolis included) of the impedance law for the
+        probe set-point ``T_sp`` and null-space posture ``q_null``."""
+        robot = self.robot(arm)
+        q = state.q
+        dq = state.dq
+        terms = robot.update(q, dq, off)
+        J = terms.jacobian
+        e = robot.pose_error(terms.pose, T_sp)
+        D = self._D
+        # Explicit 1 kHz integration diverges when a joint's share of the Cartesian damping
+        # exceeds its inertia (b_j·dt ≳ M_jj; the iiwa's wrist is light): cap the damping.
+        b = (J * J).T @ D
+        worst = float(np.max(b * arm.control_period_s / np.diag(terms.mass)))
+        if worst > _DAMPING_BOUND:
+            D = D * (_DAMPING_BOUND / worst)
+        wrench = self._K * e - D * (J @ dq)
+        tau = J.T @ wrench
+        if self._kn > 0:
+            JJt = J @ J.T
+            JJt[np.diag_indices(6)] += 1e-4
+            if self._eye.shape[0] != len(q):
+                self._eye = np.eye(len(q))
+            null = self._eye - J.T @ np.linalg.solve(JJt, J)
+            tau += null @ (terms.mass @ (self._kn * (q_null - q) - self._dn * dq))
+        tau += terms.nle
+        limit = arm.description.tau_max
+        return np.clip(tau, -limit, limit)
+
+    def update_offset(self, force_n: float, dt: float, force_sensing: bool) -> float:
+        """Advance the force loop by one period: the set-point shift along the probe axis (m)
+        for the measured axial force ``force_n``."""
+        c = self.config
+        if not force_sensing:
+            self._offset = c.desired_force_n / max(c.stiffness_trans_n_per_m, 1e-9)
+            return self._offset
+        rate = c.force_gain_m_per_ns * (c.desired_force_n - force_n)
+        vmax = c.approach_speed_m_s
+        rate = min(max(rate, -vmax), vmax)
+        lo = -(c.approach_height_m + c.max_offset_m)
+        self._offset = min(max(self._offset + rate * dt, lo), c.max_offset_m)
+        return self._offset
+
+
+class _Loop:
+    """Runs control periods for one move and keeps the latest state."""
+
+    def __init__(self, ctl: ImpedanceController, arm: Arm, wd: ForceWatchdog,
+                 off: FloatArray, native: bool, state: ArmState) -> None:
+        self.ctl = ctl
+        self.arm = arm
+        self.wd = wd
+        self.off = off
+        self.native = native
+        self.state = state
+        self.dt = arm.control_period_s
+        self.robot = ctl.robot(arm)
+        self.force_sensing = arm.has(Capability.FORCE_SENSING)
+        self.force = wd.last_force_n
+
+    def step(self, q_base: FloatArray, contact: bool) -> None:
+        T_b = self.robot.fk(q_base, self.off)
+        if contact:
+            d = self.ctl.update_offset(self.force, self.dt, self.force_sensing)
+            T_sp = shifted(T_b, d)
+        else:
+            T_sp = T_b
+        if self.native:
+            q_cmd = self.robot.ik_step(T_sp, q_base, self.off, iterations=1)
+            self.state = self.arm.servo_impedance_setpoint(q_cmd)
+        else:
+            tau = self.ctl.torque(self.arm, self.state, T_sp, q_base, self.off)
+            self.state = self.arm.servo_joint_torques(tau)
+        self.force = self.wd.check(self.state, self.ctl.probe_axis(self.state, self.off))
+
+    def free(self, segment: JointSegment) -> None:
+        for qk in segment.positions:
+            self.step(qk, contact=False)
+
+    def contact(self, segment: JointSegment) -> None:
+        for qk in segment.positions:
+            self.step(qk, contact=True)
+
+    def settle_free(self, q_goal: FloatArray, max_s: float) -> None:
+        tol = self.ctl.config.position_tolerance_m
+        T_goal = self.robot.fk(q_goal, self.off)
+        for _ in range(round(max_s / self.dt)):
+            T = self.robot.fk(self.state.q, self.off)
+            if (np.linalg.norm(T[:3, 3] - T_goal[:3, 3]) < 0.5 * tol
+                    and np.max(np.abs(self.state.dq)) < 1e-3):
+                break
+            self.step(q_goal, contact=False)
+
+    def settle_contact(self, q_goal: FloatArray, max_s: float) -> None:
+        cfg = self.ctl.config
+        T_goal = self.robot.fk(q_goal, self.off)
+        z = T_goal[:3, 2]
+        calm = 0
+        need = max(1, round(0.02 / self.dt))  # 20 ms within tolerance
+        for _ in range(round(max_s / self.dt)):
+            err = self.robot.fk(self.state.q, self.off)[:3, 3] - T_goal[:3, 3]
+            lateral = float(np.linalg.norm(err - (err @ z) * z))
+            ok = (self.wd.last_in_contact
+                  and abs(self.force - cfg.desired_force_n) < cfg.force_tolerance_n
+                  and lateral < cfg.position_tolerance_m)
+            calm = calm + 1 if ok else 0
+            if calm >= need:
+                break
+            self.step(q_goal, contact=True)

@@ -1,0 +1,106 @@
+"""``position`` controller: IK with pinocchio, minimum-jerk point-to-point joint motions at the
+configured speed, streamed as joint set-points; no force feedback (paper: position mode).
+
+A contact target (on the skin) is commanded ``contact_depth_m`` deeper along the probe axis, the
+nominal press-in that gives the planned contact force on the planned surface; when the real
+skin lies elsewhere the force changes or contact is lost, which is what this mode is compared
+on. The force watchdog still stops the arm above the safety limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+
+from autobiopsy.context import BuildContext
+from autobiopsy.devices import Arm, ArmState, Capability
+from autobiopsy.errors import ControlError
+from autobiopsy.model import MotionResult, Pose
+from autobiopsy.plugins.control.motion import KinematicController, MotionConfig, shifted
+from autobiopsy.plugins.control.safety import ForceWatchdog
+from autobiopsy.plugins.control.trajectory import JointSegment
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["PositionConfig", "PositionController"]
+
+
+class PositionConfig(MotionConfig):
+    """Parameters of the ``position`` controller (see :class:`MotionConfig` for the shared
+    speeds and tolerances).
+
+    Attributes:
+        contact_depth_m: press-in beyond a contact target along the probe axis, metres
+            (≈ desired force / tissue stiffness: 5 N at 1.2 N/mm is about 4 mm).
+        settle_joint_tolerance_rad: joint error below which the arm counts as settled.
+    """
+
+    contact_depth_m: float = Field(default=0.004, ge=0, le=0.03)
+    settle_joint_tolerance_rad: float = Field(default=2e-4, gt=0)
+
+
+class PositionController(KinematicController):
+    """Joint-space position control of the probe pose."""
+
+    config: PositionConfig
+
+    def __init__(self, config: PositionConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+
+    def move_to(self, arm: Arm, target: Pose, *, contact: bool = True) -> MotionResult:
+        """Move the probe to ``target`` (``T_B^U``); see the module docstring.
+
+        Raises:
+            ForceLimitExceeded: the axial force passed the safety limit (arm stopped).
+            TargetUnreachable: no IK solution.
+            ControlError: the arm takes no joint positions.
+        """
+        if not self.in_workspace(target):
+            return self.skipped(arm, target)
+        if not arm.has(Capability.JOINT_POSITION):
+            raise ControlError(f"{type(arm).__name__} takes no joint positions; the position "
+                               "controller needs Capability.JOINT_POSITION")
+        cfg = self.config
+        off = self.tool_offset(arm)
+        wd = self.watchdog(arm)
+        state = arm.state()
+        t0 = state.time_s
+        T_t = np.asarray(target.matrix, dtype=float)
+        goal = shifted(T_t, cfg.contact_depth_m) if contact else T_t
+        q = np.asarray(state.q, dtype=float)
+        if contact and self.needs_approach(arm, state, T_t):
+            q_hover = self.ik_probe(arm, shifted(T_t, -cfg.approach_height_m), q)
+            state = self._run(arm, self.joint_segment(arm, q, q_hover,
+                                                      speed_m_s=cfg.free_speed_m_s), wd, off)
+            q_goal = self.ik_probe(arm, goal, q_hover)
+            state = self._run(arm, self.joint_segment(arm, q_hover, q_goal,
+                                                      speed_m_s=cfg.approach_speed_m_s), wd, off)
+        else:
+            q_goal = self.ik_probe(arm, goal, q)
+            speed = cfg.contact_speed_m_s if contact else cfg.free_speed_m_s
+            state = self._run(arm, self.joint_segment(arm, q, q_goal, speed_m_s=speed), wd, off)
+        state = self._settle(arm, q_goal, state, wd, off)
+        reached_err = float(np.linalg.norm(self.probe_pose_q(arm, state.q)[:3, 3] - goal[:3, 3]))
+        return self.result(arm, state, target, wd, state.time_s - t0,
+                           reached=reached_err <= cfg.position_tolerance_m)
+
+    def _run(self, arm: Arm, segment: JointSegment, wd: ForceWatchdog,
+             off: FloatArray) -> ArmState:
+        state = arm.state()
+        for qk in segment.positions:
+            state = arm.servo_joint_positions(qk)
+            wd.check(state, self.probe_axis(state, off))
+        return state
+
+    def _settle(self, arm: Arm, q_goal: FloatArray, state: ArmState, wd: ForceWatchdog,
+                off: FloatArray) -> ArmState:
+        steps = round(self.config.settle_time_s / arm.control_period_s)
+        tol = self.config.settle_joint_tolerance_rad
+        for _ in range(steps):
+            if (np.max(np.abs(state.q - q_goal)) < tol
+                    and np.max(np.abs(state.dq)) < 10 * tol):
+                break
+            state = arm.servo_joint_positions(q_goal)
+            wd.check(state, self.probe_axis(state, off))
+        return state
