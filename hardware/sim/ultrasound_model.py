@@ -99,7 +99,8 @@ class BModeSettings(BaseModel):
             angle, so it grows with depth like a diverging beam.
         focus_depth_m: depth at which the lateral PSF has ``lateral_psf_sd_m``.
         speckle_voxel_m: edge of the scatterer voxels (one complex scatterer per voxel).
-        tgc_db_cm_mhz: attenuation the time-gain compensation undoes (nominal tissue).
+        tgc_db_cm_mhz: attenuation the time-gain compensation undoes (0.3: between the
+            agar block, 0.2, and the mannequin tissue, 0.5).
         dynamic_range_db: log-compression range mapped to 0–255.
         tissue_level_db: mean power of unit-echogenicity tissue relative to white, dB.
         gel_depth_m: on coupled lines, air this close to the face counts as coupling gel.
@@ -107,8 +108,8 @@ class BModeSettings(BaseModel):
             above 1 hyperechoic (foam), below 1 hypoechoic. None: the tissue function's value.
         needle_echogenicity: amplitude of the needle's specular echo (relative to tissue 1).
         needle_radius_m: apparent half-width of the needle echo in the plane.
-        needle_shadow: amplitude attenuation per metre of needle echo weight behind it
-            (acoustic shadow), nepers per sample-weight.
+        needle_shadow: share of the beam amplitude the needle blocks behind it (acoustic
+            shadow; the needle is thinner than the slice, so less than 1).
         clutter_cell_m: cell size of the fixed echo-clutter field (bright blobs).
         clutter_probability: share of cells holding a bright blob.
     """
@@ -124,14 +125,14 @@ class BModeSettings(BaseModel):
     lateral_psf_sd_m: float = Field(default=0.0010, gt=0)
     focus_depth_m: float = Field(default=0.050, ge=0)
     speckle_voxel_m: float = Field(default=0.0002, gt=0)
-    tgc_db_cm_mhz: float = Field(default=0.5, ge=0)
+    tgc_db_cm_mhz: float = Field(default=0.3, ge=0)
     dynamic_range_db: float = Field(default=50.0, gt=0)
     tissue_level_db: float = Field(default=-25.0, le=0)
     gel_depth_m: float = Field(default=0.003, ge=0)
     target_echogenicity: float | None = Field(default=None, ge=0)
     needle_echogenicity: float = Field(default=8.0, ge=0)
     needle_radius_m: float = Field(default=0.0006, gt=0)
-    needle_shadow: float = Field(default=0.15, ge=0)
+    needle_shadow: float = Field(default=0.5, ge=0, le=1)
     clutter_cell_m: float = Field(default=0.008, gt=0)
     clutter_probability: float = Field(default=0.08, ge=0, le=1)
 
@@ -233,7 +234,12 @@ class BModeSimulator:
         n = s.elevation_samples
         t = p.elevation_thickness_m
         self.elevation_offsets_m = (np.arange(n) + 0.5) / n * t - t / 2.0 if n > 1 else np.zeros(1)
-        stack = np.repeat(coarse[None], n, axis=0)
+        # Each elevational sample is also shifted by a fraction of a coarse cell along the
+        # line and across lines (a rotated-grid pattern): averaging them then anti-aliases
+        # tissue boundaries in the image plane too, at no extra cost.
+        frac = (np.arange(n) + 0.5) / n - 0.5
+        stack = np.stack([self._grid_points(li + frac[n - 1 - k] * dl, si + frac[k] * ds)
+                          for k in range(n)])
         stack[:, :, 1] = self.elevation_offsets_m[:, None]
         # (n·Nc, 1, 3) float64, elevation-major, and (Nc, 1, 3) in the image plane (the
         # layout cv2.transform wants: a transposed numpy matmul is ~50x slower).
@@ -367,8 +373,11 @@ class BModeSimulator:
             if w is not None:
                 re = re + np.float32(s.needle_echogenicity) * w
                 if s.needle_shadow > 0:
-                    gain_f *= np.exp(-np.float32(s.needle_shadow)
-                                     * np.cumsum(w, axis=1, dtype=np.float32))
+                    # Share of the beam the needle blocks behind it (not at it): the needle
+                    # weight met so far along the line, relative to a square crossing.
+                    met = np.cumsum(w, axis=1, dtype=np.float32) - w
+                    met *= np.float32(self.d_r / (2.5066 * s.needle_radius_m))
+                    gain_f *= 1.0 - np.float32(s.needle_shadow) * np.minimum(met, 1.0)
 
         # 4. PSF, gain, electronic noise, envelope power.
         re = cv2.sepFilter2D(re, cv2.CV_32F, self._k_ax, self._k_lat,

@@ -24,16 +24,17 @@ class Sphere:
     center: np.ndarray
     radius_m: float
     echogenicity: float = 3.0
-    attenuation_db_cm_mhz: float = 0.5
+    attenuation_db_cm_mhz: float = 0.3
 
 
 @dataclass
 class SlabTissue:
-    """Soft tissue below ``skin_z`` (echogenicity 1, 0.5 dB/cm/MHz) holding spheres."""
+    """Soft tissue below ``skin_z`` holding spheres (echogenicity 1, 0.3 dB/cm/MHz: what the
+    simulator's TGC undoes, so the image is flat with depth)."""
 
     skin_z: float = 0.15
     spheres: list[Sphere] = field(default_factory=list)
-    attenuation: float = 0.5
+    attenuation: float = 0.3
 
     def __call__(self, points_b: np.ndarray) -> Sample:
         p = np.asarray(points_b, dtype=float)
