@@ -13,6 +13,12 @@ at least ``min_contrast_db`` darker than the disc it surrounds (``min_contrast_d
 paper's bare test). In hypoechoic mode the same test runs on the inverted signal, i.e. the
 intensity must rise outward.
 
+The drop must also hold *all around* the circle: the rings are split into ``sectors`` angular
+sectors, and at least ``min_sector_fraction`` of them must each be darker than the disc by
+``sector_contrast_db`` (both rings). A circle sitting on a straight bright/dark boundary (the
+edge of a shadow, of a scan line out of contact, of the imaged sector) passes the whole-ring
+test but fails this one, since only the sectors on the dark side show a drop.
+
 Circles that pass and overlap a stronger passing circle (centre inside it) are dropped, so a
 lesion yields one detection per frame.
 """
@@ -34,11 +40,17 @@ class ChtCirConfig(HoughConfig):
             darker (hyperechoic) or brighter (hypoechoic) than the disc inside it.
         min_valid_fraction: share of the rings (and of the disc) that must lie inside the
             imaged sector; circles straddling the sector border are rejected.
+        sectors: angular sectors of the all-around test (1: whole rings only).
+        min_sector_fraction: share of the sectors that must show the drop.
+        sector_contrast_db: margin each passing sector's rings must be below the discs, dB.
         suppress_overlaps: drop a passing circle whose centre lies inside a stronger one.
     """
 
     min_contrast_db: float = Field(default=2.0, ge=0.0)
     min_valid_fraction: float = Field(default=0.7, ge=0.0, le=1.0)
+    sectors: int = Field(default=8, ge=1, le=64)
+    min_sector_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
+    sector_contrast_db: float = Field(default=0.5, ge=0.0)
     suppress_overlaps: bool = True
 
 
@@ -49,9 +61,25 @@ def cir_margins(c: Candidate, delta: float) -> tuple[float, float]:
             p.disc_mean(c.r + delta) - p.annulus_mean(c.r + delta, c.r + 2.0 * delta))
 
 
+def sector_passes(c: Candidate, delta: float, margin_grey: float,
+                  min_valid_fraction: float) -> np.ndarray:
+    """(S,) bool: sectors whose rings ``[r, r + δ)`` and ``[r + δ, r + 2δ)`` are both at least
+    ``margin_grey`` below the discs ``I(r)`` and ``I(r + δ)`` and mostly valid."""
+    p = c.profile
+    a1 = p.sector_annulus_means(c.r, c.r + delta)
+    a2 = p.sector_annulus_means(c.r + delta, c.r + 2.0 * delta)
+    ok = p.sector_valid_fractions(c.r, c.r + 2.0 * delta) >= min_valid_fraction
+    with np.errstate(invalid="ignore"):
+        ok &= (p.disc_mean(c.r) - a1 >= margin_grey) & (p.disc_mean(c.r + delta) - a2
+                                                         >= margin_grey)
+    return ok
+
+
 def passes_cir(c: Candidate, delta: float, min_contrast_grey: float,
-               min_valid_fraction: float) -> bool:
-    """The CIR test with margin ``min_contrast_grey`` (grey levels, > 0 strictly)."""
+               min_valid_fraction: float, min_sector_fraction: float = 0.0,
+               sector_margin_grey: float = 0.0) -> bool:
+    """The CIR test with margin ``min_contrast_grey`` (grey levels, > 0 strictly) on the whole
+    rings and, if ``min_sector_fraction > 0``, the all-around test on the profile's sectors."""
     p = c.profile
     if p.valid_fraction(0.0, c.r) < min_valid_fraction:
         return False
@@ -61,7 +89,12 @@ def passes_cir(c: Candidate, delta: float, min_contrast_grey: float,
     if not (np.isfinite(m1) and np.isfinite(m2)):
         return False
     margin = max(min_contrast_grey, 1e-9)
-    return m1 >= margin and m2 >= margin
+    if not (m1 >= margin and m2 >= margin):
+        return False
+    if min_sector_fraction <= 0 or p.n_sectors == 1:
+        return True
+    passed = sector_passes(c, delta, sector_margin_grey, min_valid_fraction)
+    return bool(passed.sum() >= min_sector_fraction * p.n_sectors - 1e-9)
 
 
 def suppress_overlaps(kept: list[Candidate], strength: list[float]) -> list[Candidate]:
@@ -80,11 +113,16 @@ class ChtCirDetector(CircleDetector):
 
     config: ChtCirConfig
 
+    def _sectors(self) -> int:
+        return self.config.sectors
+
     def _keep(self, candidates: list[Candidate], delta: float) -> list[Candidate]:
         cfg = self.config
-        grey = cfg.min_contrast_db * 255.0 / cfg.dynamic_range_db
+        grey_per_db = 255.0 / cfg.dynamic_range_db
         kept = [c for c in candidates
-                if passes_cir(c, delta, grey, cfg.min_valid_fraction)]
+                if passes_cir(c, delta, cfg.min_contrast_db * grey_per_db,
+                              cfg.min_valid_fraction, cfg.min_sector_fraction,
+                              cfg.sector_contrast_db * grey_per_db)]
         if cfg.suppress_overlaps and len(kept) > 1:
             strength = [min(cir_margins(c, delta)) for c in kept]
             kept = suppress_overlaps(kept, strength)

@@ -158,6 +158,26 @@ def valid_region(image: NDArray[np.uint8]) -> NDArray[np.bool_]:
     return ~outside[labels]
 
 
+def smooth(image: NDArray[np.uint8], sigma_px: float) -> NDArray[np.uint8]:
+    """Gaussian blur of σ ``sigma_px``; wide blurs run on a coarser copy (area-downsampled by
+    powers of two while σ stays ≥ 2 px there) and are upsampled bilinearly, which is several
+    times cheaper than a wide kernel and indistinguishable after the blur."""
+    if sigma_px <= 0:
+        return image
+    h, w = image.shape
+    f = 1
+    while sigma_px / (2 * f) >= 2.0 and min(h, w) // (2 * f) >= 32:
+        f *= 2
+    if f == 1:
+        return np.asarray(cv2.GaussianBlur(image, (0, 0), sigmaX=sigma_px, sigmaY=sigma_px),
+                          np.uint8)
+    tiny = cv2.resize(image, (w // f, h // f), interpolation=cv2.INTER_AREA)
+    # The area filter already smoothed with variance (f² − 1) / 12 (input pixels²).
+    sig = float(np.sqrt(max(sigma_px**2 - (f * f - 1) / 12.0, 0.25))) / f
+    tiny = cv2.GaussianBlur(tiny, (0, 0), sigmaX=sig, sigmaY=sig)
+    return np.asarray(cv2.resize(tiny, (w, h), interpolation=cv2.INTER_LINEAR), np.uint8)
+
+
 def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
     """Steps 1–3 of the pipeline: valid region, denoising, polarity."""
     h, w = image.shape
@@ -170,16 +190,15 @@ def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
     if not valid.all():
         fill = float(small[valid].mean()) if valid.any() else 0.0
         work[~valid] = round(fill)
-    sigma = cfg.blur_sigma_px / s
-    if sigma > 0:
-        work = np.asarray(cv2.GaussianBlur(work, (0, 0), sigmaX=sigma, sigmaY=sigma), np.uint8)
+    work = smooth(work, cfg.blur_sigma_px / s)
     if cfg.polarity == "hypoechoic":
         work = np.subtract(255, work, dtype=np.uint8)
     return Prepared(signal=work, valid=valid, scale=s, frame_shape=(h, w))
 
 
-def hough_candidates(prep: Prepared, cfg: HoughConfig) -> list[Candidate]:
-    """Step 4: Hough circles (strongest first, at most ``max_candidates``) with profiles."""
+def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> list[Candidate]:
+    """Step 4: Hough circles (strongest first, at most ``max_candidates``) with their radial
+    profiles (``n_sectors`` angular sectors) out to ``r + 2δ``."""
     s = prep.scale
     method = cv2.HOUGH_GRADIENT if cfg.method == "gradient" else cv2.HOUGH_GRADIENT_ALT
     circles = cv2.HoughCircles(
@@ -193,7 +212,8 @@ def hough_candidates(prep: Prepared, cfg: HoughConfig) -> list[Candidate]:
     out: list[Candidate] = []
     for x, y, r in circles[0, : cfg.max_candidates, :3]:
         reach = float(r) + 2.0 * delta
-        profile = radial_profile(prep.signal, prep.valid, (float(x), float(y)), reach)
+        profile = radial_profile(prep.signal, prep.valid, (float(x), float(y)), reach,
+                                 n_sectors)
         out.append(Candidate(float(x), float(y), float(r), profile))
     return out
 
@@ -244,6 +264,10 @@ class CircleDetector(LesionDetector):
 
     config: HoughConfig
 
+    def _sectors(self) -> int:
+        """Angular sectors the candidates' profiles need (default: whole rings)."""
+        return 1
+
     def _keep(self, candidates: list[Candidate], delta: float) -> list[Candidate]:
         """Candidates to report (default: all)."""
         return candidates
@@ -258,7 +282,7 @@ class CircleDetector(LesionDetector):
         image = _check_frame(frame)
         prep = prepare(image, cfg)
         delta = cfg.delta_px / prep.scale
-        kept = self._keep(hough_candidates(prep, cfg), delta)
+        kept = self._keep(hough_candidates(prep, cfg, self._sectors()), delta)
         db_per_grey = cfg.dynamic_range_db / 255.0
         out: list[Detection] = []
         for c in kept:
