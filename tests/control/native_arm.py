@@ -1,6 +1,9 @@
 """A small kinematic arm with *built-in* Cartesian impedance (like the KUKA through KST) for
 testing the impedance controller's native path without physics.
 
+With ``position=True`` it also takes joint positions (a very stiff spring instead of the
+requested impedance), for quick tests of the position controller.
+
 The probe points down at a flat skin at height ``skin_z`` (base frame). A streamed set-point
 below the skin is met by the arm's own spring ``k_arm`` (the stiffness the controller asked
 for) in series with the tissue ``k_tissue``: the probe settles where the two forces balance
@@ -26,7 +29,7 @@ class NativeImpedanceArm(Arm):
     capabilities = frozenset({Capability.NATIVE_IMPEDANCE, Capability.FORCE_SENSING})
 
     def __init__(self, skin_z: float, k_tissue: float = 1200.0, torque: bool = False,
-                 context: BuildContext | None = None) -> None:
+                 position: bool = False, context: BuildContext | None = None) -> None:
         super().__init__(None, context or BuildContext(slot="arm"))  # type: ignore[arg-type]
         self._tool = robot_urdf.sim_tool()
         self._desc = robot_urdf.description(self._tool, robot_urdf.write_urdf(self._tool))
@@ -43,6 +46,8 @@ class NativeImpedanceArm(Arm):
         self.calls: list[str] = []
         if torque:
             self.capabilities = self.capabilities | {Capability.JOINT_TORQUE}
+        if position:
+            self.capabilities = self.capabilities | {Capability.JOINT_POSITION}
 
     def _connect(self) -> None:
         pass
@@ -87,9 +92,19 @@ class NativeImpedanceArm(Arm):
         if self.stopped:
             raise DeviceFault("set-point streamed after stop", device="fake")
         self.setpoints += 1
+        return self._comply(q, self.settings.stiffness_trans_n_per_m)
+
+    def servo_joint_positions(self, q: np.ndarray) -> ArmState:
+        """Stiff joint position control (a 1e6 N/m arm) when ``JOINT_POSITION`` is declared."""
+        if Capability.JOINT_POSITION not in self.capabilities:
+            raise AssertionError("joint positions sent to an arm without JOINT_POSITION")
+        self.calls.append("servo_joint_positions")
+        self.stopped = False
+        return self._comply(q, 1e6)
+
+    def _comply(self, q: np.ndarray, k_arm: float) -> ArmState:
         T_sp = self.model.fk(q, self._tool.T_E_U)
         z_sp = T_sp[2, 3]
-        k_arm = self.settings.stiffness_trans_n_per_m
         if z_sp < self.skin_z:  # the set-point is inside the tissue
             z = (k_arm * z_sp + self.k_tissue * self.skin_z) / (k_arm + self.k_tissue)
             self.force = self.k_tissue * (self.skin_z - z)
