@@ -1,0 +1,251 @@
+"""Probe–skin contact: an explicit unilateral penalty over the probe face and the tissue
+compression field it causes.
+
+The convex probe face is sampled at ``lateral_samples`` × ``elevation_samples`` points. The
+coupling gel and the soft skin are taken to conform to the face's curvature, so the face acts
+as its chord: the samples lie in the plane z_U = 0 across the footprint (U x) and the face's
+elevation width (U y). At each sample i the indentation is the depth of the sample below the
+undeformed skin along the local normal, ``δᵢ = (h(xᵢ, yᵢ) − zᵢ)·n_z``, and the sample pushes
+back with
+
+    fᵢ = max(0, kᵢ·δᵢ − dᵢ·(vᵢ·nᵢ))  along nᵢ (only where δᵢ > 0),
+
+``kᵢ = k / samples`` (so a flat, square-on contact gives F = k·δ; agar-like k ≈ 1.2 N/mm),
+``dᵢ = d / samples``, ``vᵢ`` the sample's velocity. Optional Coulomb friction (regularised
+below ``friction_velocity_m_s``) opposes the tangential velocity. The force is the tissue's
+force ON the probe, base frame, applied at the force-weighted centre of the touching samples.
+
+Tissue compression: the skin under the face moves with it and the motion decays with depth,
+
+    u(p) = −δ̄ · n · exp(−depth/λ) · w_lat(s) · w_elev(e) · errors.tissue_compression,
+
+with δ̄ the mean indentation over the face (= elastic force / k), n the skin normal at the face
+centre, depth = (c − p)·n below the face centre c, and weights equal to 1 over the face and
+Gaussian beyond it. A point p of the deformed tissue holds the reference tissue at
+``p − u(p)``. With ``tissue_compression = 0`` (the perfect error model) nothing moves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from autobiopsy.hardware.sim.error_model import ErrorModel
+from autobiopsy.hardware.sim.phantom import Phantom
+from autobiopsy.tool import ProbeGeometry
+
+__all__ = ["ContactConfig", "ContactState", "TissueContact"]
+
+FloatArray = NDArray[np.float64]
+
+
+class ContactConfig(BaseModel):
+    """Contact and compression parameters (SI units).
+
+    Attributes:
+        stiffness_n_per_m: total contact stiffness k (agar ≈ 1200 N/m: a 15 mm punch on
+            E ≈ 30 kPa, ν ≈ 0.49).
+        damping_n_s_per_m: total contact damping d.
+        friction_coefficient: Coulomb friction μ of the gel-lubricated skin (0 disables).
+        friction_velocity_m_s: friction is regularised below this sliding speed.
+        lateral_samples: face samples along U x (image columns).
+        elevation_samples: face samples along U y.
+        face_elevation_m: width of the probe face normal to the image plane.
+        coupling_gap_m: a face point this close above the skin still couples (gel layer) for
+            :meth:`TissueContact.footprint_contact`.
+        compression_decay_m: λ, the depth over which the compression decays (1/e).
+        lateral_falloff_m: Gaussian width of the compression beyond the face edges.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    stiffness_n_per_m: float = Field(default=1200.0, gt=0)
+    damping_n_s_per_m: float = Field(default=30.0, ge=0)
+    friction_coefficient: float = Field(default=0.1, ge=0, le=2)
+    friction_velocity_m_s: float = Field(default=0.005, gt=0)
+    lateral_samples: int = Field(default=9, ge=2, le=64)
+    elevation_samples: int = Field(default=3, ge=1, le=9)
+    face_elevation_m: float = Field(default=0.015, gt=0, le=0.05)
+    coupling_gap_m: float = Field(default=0.0005, ge=0, le=0.005)
+    compression_decay_m: float = Field(default=0.030, gt=0)
+    lateral_falloff_m: float = Field(default=0.015, gt=0)
+
+
+@dataclass(frozen=True)
+class ContactState:
+    """Contact at one instant (base frame B, SI units).
+
+    Attributes:
+        force_b: (3,) true force of the tissue ON the probe (normal + friction), N.
+        measured_force_b: (3,) ``force_b`` plus the force sensor noise
+            (``errors.force_noise_sd_n`` per axis).
+        in_contact: some part of the face indents the skin.
+        indentation_m: signed indentation at the face centre along the skin normal, m
+            (> 0 pressing in, < 0 the gap above the skin).
+        mean_indentation_m: mean of the positive sample indentations over the face (= elastic
+            force / k), m; drives the compression field.
+        point_b: (3,) where the force acts (force-weighted centre of the touching samples; the
+            face centre when out of contact).
+        normal_b: (3,) outward skin normal under the face centre.
+        contact_fraction: share of the face samples that indent the skin.
+        probe_pose_b: (4, 4) true ``T_B_U`` this state was computed at.
+    """
+
+    force_b: FloatArray
+    measured_force_b: FloatArray
+    in_contact: bool
+    indentation_m: float
+    mean_indentation_m: float
+    point_b: FloatArray
+    normal_b: FloatArray
+    contact_fraction: float
+    probe_pose_b: FloatArray = field(repr=False)
+
+    @property
+    def normal_force_n(self) -> float:
+        """Component of the true force along the skin normal, N (≥ 0)."""
+        return float(self.force_b @ self.normal_b)
+
+
+def _empty_state() -> ContactState:
+    return ContactState(force_b=np.zeros(3), measured_force_b=np.zeros(3), in_contact=False,
+                        indentation_m=-np.inf, mean_indentation_m=0.0, point_b=np.zeros(3),
+                        normal_b=np.array([0.0, 0.0, 1.0]), contact_fraction=0.0,
+                        probe_pose_b=np.eye(4))
+
+
+class TissueContact:
+    """Explicit penalty contact between the probe face and the phantom's skin.
+
+    Args:
+        phantom: the skin surface.
+        probe: the probe geometry (footprint width).
+        config: contact parameters.
+        errors: the run's error model (``tissue_compression``, ``force_noise_sd_n``).
+        rng: random stream of the force sensor noise.
+    """
+
+    def __init__(self, phantom: Phantom, probe: ProbeGeometry | None = None,
+                 config: ContactConfig | None = None, errors: ErrorModel | None = None,
+                 rng: np.random.Generator | None = None) -> None:
+        self.phantom = phantom
+        self.probe = probe if probe is not None else ProbeGeometry()
+        self.config = cfg = config if config is not None else ContactConfig()
+        self.errors = errors if errors is not None else ErrorModel()
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        half = self.probe.footprint_m / 2
+        s = np.linspace(-half, half, cfg.lateral_samples)
+        e = (np.linspace(-cfg.face_elevation_m / 2, cfg.face_elevation_m / 2,
+                         cfg.elevation_samples) if cfg.elevation_samples > 1 else np.zeros(1))
+        S, E = np.meshgrid(s, e, indexing="xy")
+        self._samples_u = np.column_stack([S.ravel(), E.ravel(), np.zeros(S.size)])
+        self._n = len(self._samples_u)
+        self._k_i = cfg.stiffness_n_per_m / self._n
+        self._d_i = cfg.damping_n_s_per_m / self._n
+        self.state: ContactState = _empty_state()
+
+    # --- per step ------------------------------------------------------------------------
+    def _indentation(self, points_b: FloatArray) -> tuple[FloatArray, FloatArray]:
+        h, n = self.phantom.skin_height_and_normal(points_b[:, :2])
+        return (h - points_b[:, 2]) * n[:, 2], n
+
+    def step(self, T_B_U_true: ArrayLike, velocity_b: ArrayLike, dt: float,
+             angular_velocity_b: ArrayLike | None = None) -> ContactState:
+        """Contact force for the probe at its true pose ``T_B_U_true`` moving with linear
+        velocity ``velocity_b`` (m/s, of the face centre; ``angular_velocity_b`` rad/s adds
+        the rotation's share at each sample). ``dt`` (s) is the step it will act over.
+        Stores and returns the new :class:`ContactState`."""
+        del dt  # the penalty is memoryless; dt kept for models with state
+        T = np.asarray(T_B_U_true, dtype=float)
+        R, t = T[:3, :3], T[:3, 3]
+        offsets = self._samples_u @ R.T
+        pts = offsets + t
+        delta, normals = self._indentation(pts)
+        v = np.asarray(velocity_b, dtype=float)
+        touching = delta > 0.0
+        centre_delta, centre_normal = self._indentation(t[None, :])
+        if not touching.any():
+            noise = self._noise()
+            self.state = ContactState(
+                force_b=np.zeros(3), measured_force_b=noise, in_contact=False,
+                indentation_m=float(centre_delta[0]), mean_indentation_m=0.0, point_b=t.copy(),
+                normal_b=centre_normal[0], contact_fraction=0.0, probe_pose_b=T)
+            return self.state
+        if angular_velocity_b is not None:
+            vi = v + np.cross(np.asarray(angular_velocity_b, dtype=float), offsets)
+        else:
+            vi = np.broadcast_to(v, pts.shape)
+        vn = np.einsum("ij,ij->i", vi, normals)
+        f = np.where(touching, np.maximum(0.0, self._k_i * delta - self._d_i * vn), 0.0)
+        force = f @ normals
+        total = float(f.sum())
+        point = f @ pts / total if total > 0 else pts[touching].mean(axis=0)
+        mu = self.config.friction_coefficient
+        if mu > 0 and total > 0:
+            n_avg = force / np.linalg.norm(force)
+            v_t = v - (v @ n_avg) * n_avg
+            speed = np.sqrt(v_t @ v_t + self.config.friction_velocity_m_s**2)
+            force = force - mu * np.linalg.norm(force) * v_t / speed
+        mean_delta = float(np.maximum(delta, 0.0).sum() / self._n)
+        self.state = ContactState(
+            force_b=force, measured_force_b=force + self._noise(), in_contact=True,
+            indentation_m=float(centre_delta[0]), mean_indentation_m=mean_delta,
+            point_b=point, normal_b=centre_normal[0],
+            contact_fraction=float(touching.mean()), probe_pose_b=T)
+        return self.state
+
+    def _noise(self) -> FloatArray:
+        sd = self.errors.force_noise_sd_n
+        return self._rng.normal(0.0, sd, 3) if sd > 0 else np.zeros(3)
+
+    # --- queries on the current state ----------------------------------------------------
+    def footprint_contact(self, lateral_u: ArrayLike) -> NDArray[np.bool_]:
+        """Which lateral positions of the face (metres along U x, in the image plane) touch
+        the skin (within the gel's ``coupling_gap_m``) at the current probe pose. Scan lines
+        whose footprint does not couple are dark."""
+        s = np.asarray(lateral_u, dtype=float).reshape(-1)
+        T = self.state.probe_pose_b
+        if not np.isfinite(self.state.indentation_m):
+            return np.zeros(len(s), dtype=bool)
+        pts = np.outer(s, T[:3, 0]) + T[:3, 3]
+        delta, _ = self._indentation(pts)
+        return delta > -self.config.coupling_gap_m
+
+    def displacement(self, points_b: ArrayLike) -> FloatArray:
+        """Tissue displacement (N, 3), m, at points (N, 3) of the deformed tissue (B) from the
+        current probe compression; the reference tissue at p is at ``p − u(p)``."""
+        P = np.asarray(points_b, dtype=float).reshape(-1, 3)
+        st = self.state
+        scale = self.errors.tissue_compression
+        if not st.in_contact or scale <= 0 or st.mean_indentation_m <= 0:
+            return np.zeros_like(P)
+        cfg = self.config
+        T = st.probe_pose_b
+        c = T[:3, 3]
+        n = st.normal_b
+        rel = P - c
+        depth = np.maximum(-(rel @ n), 0.0)
+        s = np.abs(rel @ T[:3, 0])
+        e = np.abs(rel @ T[:3, 1])
+        half_s = self.probe.footprint_m / 2
+        half_e = cfg.face_elevation_m / 2
+        w = (np.exp(-((np.maximum(s - half_s, 0.0) / cfg.lateral_falloff_m) ** 2))
+             * np.exp(-((np.maximum(e - half_e, 0.0) / cfg.lateral_falloff_m) ** 2)))
+        mag = st.mean_indentation_m * scale * np.exp(-depth / cfg.compression_decay_m) * w
+        return -mag[:, None] * n[None, :]
+
+    def deformed(self, points_ref: ArrayLike, iterations: int = 6) -> FloatArray:
+        """Where reference (undeformed) tissue points (N, 3) are now: solves
+        ``p = r + u(p)`` by fixed-point iteration (a contraction: |∇u| ≈ δ/λ < 1)."""
+        R = np.asarray(points_ref, dtype=float).reshape(-1, 3)
+        p = R.copy()
+        for _ in range(iterations):
+            p = R + self.displacement(p)
+        return p
+
+    def reset(self) -> None:
+        """Forget the contact state (no contact)."""
+        self.state = _empty_state()
