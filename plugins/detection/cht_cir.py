@@ -13,6 +13,11 @@ at least ``min_contrast_db`` darker than the disc it surrounds (``min_contrast_d
 paper's bare test). In hypoechoic mode the same test runs on the inverted signal, i.e. the
 intensity must rise outward.
 
+The drop must also be continuous from the centre: the inner disc ``d < inner_fraction·r`` must
+not be darker than the rest of the circle by more than ``centre_tolerance_db``. An echo ring
+(bright circumference, ordinary interior) that the Hough step circles at its outer edge has a
+bright disc ``I(r)`` but a dark centre, and fails here.
+
 The drop must also hold *all around* the circle: the rings are split into ``sectors`` angular
 sectors, and at least ``min_sector_fraction`` of them must each be darker than the disc by
 ``sector_contrast_db`` (both rings). A circle sitting on a straight bright/dark boundary (the
@@ -40,6 +45,10 @@ class ChtCirConfig(HoughConfig):
             darker (hyperechoic) or brighter (hypoechoic) than the disc inside it.
         min_valid_fraction: share of the rings (and of the disc) that must lie inside the
             imaged sector; circles straddling the sector border are rejected.
+        inner_fraction: radius of the inner disc of the centre test, as a share of r (0: no
+            centre test).
+        centre_tolerance_db: how much darker than the ring ``[inner_fraction·r, r)`` the
+            inner disc may be, dB.
         sectors: angular sectors of the all-around test (1: whole rings only).
         min_sector_fraction: share of the sectors that must show the drop.
         sector_contrast_db: margin each passing sector's rings must be below the discs, dB.
@@ -48,6 +57,8 @@ class ChtCirConfig(HoughConfig):
 
     min_contrast_db: float = Field(default=2.0, ge=0.0)
     min_valid_fraction: float = Field(default=0.7, ge=0.0, le=1.0)
+    inner_fraction: float = Field(default=0.5, ge=0.0, lt=1.0)
+    centre_tolerance_db: float = Field(default=1.0, ge=0.0)
     sectors: int = Field(default=8, ge=1, le=64)
     min_sector_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
     sector_contrast_db: float = Field(default=0.5, ge=0.0)
@@ -77,9 +88,11 @@ def sector_passes(c: Candidate, delta: float, margin_grey: float,
 
 def passes_cir(c: Candidate, delta: float, min_contrast_grey: float,
                min_valid_fraction: float, min_sector_fraction: float = 0.0,
-               sector_margin_grey: float = 0.0) -> bool:
+               sector_margin_grey: float = 0.0, inner_fraction: float = 0.0,
+               centre_tolerance_grey: float = 0.0) -> bool:
     """The CIR test with margin ``min_contrast_grey`` (grey levels, > 0 strictly) on the whole
-    rings and, if ``min_sector_fraction > 0``, the all-around test on the profile's sectors."""
+    rings, the centre test if ``inner_fraction > 0`` and, if ``min_sector_fraction > 0``, the
+    all-around test on the profile's sectors."""
     p = c.profile
     if p.valid_fraction(0.0, c.r) < min_valid_fraction:
         return False
@@ -91,6 +104,11 @@ def passes_cir(c: Candidate, delta: float, min_contrast_grey: float,
     margin = max(min_contrast_grey, 1e-9)
     if not (m1 >= margin and m2 >= margin):
         return False
+    if inner_fraction > 0:
+        inner = p.disc_mean(inner_fraction * c.r)
+        rim = p.annulus_mean(inner_fraction * c.r, c.r)
+        if not inner >= rim - centre_tolerance_grey:  # NaN fails too
+            return False
     if min_sector_fraction <= 0 or p.n_sectors == 1:
         return True
     passed = sector_passes(c, delta, sector_margin_grey, min_valid_fraction)
@@ -122,7 +140,8 @@ class ChtCirDetector(CircleDetector):
         kept = [c for c in candidates
                 if passes_cir(c, delta, cfg.min_contrast_db * grey_per_db,
                               cfg.min_valid_fraction, cfg.min_sector_fraction,
-                              cfg.sector_contrast_db * grey_per_db)]
+                              cfg.sector_contrast_db * grey_per_db, cfg.inner_fraction,
+                              cfg.centre_tolerance_db * grey_per_db)]
         if cfg.suppress_overlaps and len(kept) > 1:
             strength = [min(cir_margins(c, delta)) for c in kept]
             kept = suppress_overlaps(kept, strength)

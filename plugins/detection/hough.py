@@ -70,16 +70,16 @@ class HoughConfig(BaseModel):
 
     polarity: Literal["hyperechoic", "hypoechoic"] = "hyperechoic"
     downsample: int = Field(default=2, ge=1, le=4)
-    blur_sigma_px: float = Field(default=5.0, ge=0.0)
+    blur_sigma_px: float = Field(default=10.0, ge=0.0)
     method: Literal["gradient", "gradient_alt"] = "gradient"
     dp: float = Field(default=1.0, ge=1.0, le=4.0)
     min_dist_px: float = Field(default=20.0, gt=0.0)
-    param1: float = Field(default=40.0, gt=0.0)
-    param2: float = Field(default=12.0, gt=0.0)
+    param1: float = Field(default=20.0, gt=0.0)
+    param2: float = Field(default=10.0, gt=0.0)
     min_radius_px: float = Field(default=10.0, ge=2.0)
     max_radius_px: float = Field(default=60.0, gt=0.0)
     max_candidates: int = Field(default=40, ge=1)
-    delta_px: float = Field(default=6.0, gt=0.0)
+    delta_px: float = Field(default=8.0, gt=0.0)
     dynamic_range_db: float = Field(default=50.0, gt=0.0)
     i0: float | None = Field(default=None, ge=0.0, le=255.0)
     pixel_stride: int = Field(default=1, ge=1)
