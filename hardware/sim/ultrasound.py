@@ -1,0 +1,106 @@
+"""The simulated ultrasound device: B-mode frames of the simulated world.
+
+Each :meth:`SimUltrasound.frame` renders, with :class:`BModeSimulator`, what the probe sees
+from its TRUE pose ``world.probe_pose_true()`` (flange · true ``T_E^U``, so the seeded probe
+calibration error is in the image and not in the stamped pose): the world's phantom, deformed
+by the contact model's displacement field, coupled where the face touches the skin, and the
+physical needle when it is inserted. The frame's ``probe_pose`` is left None: the engine
+stamps the NOMINAL pose from the arm, exactly as on the real rig.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from autobiopsy.context import BuildContext
+from autobiopsy.devices import Capability, UltrasoundSource
+from autobiopsy.errors import ConfigError, DeviceError
+from autobiopsy.hardware.sim.ultrasound_model import BModeSettings, BModeSimulator
+from autobiopsy.model import UltrasoundFrame
+
+__all__ = ["SimUltrasound", "SimUltrasoundConfig", "make_ultrasound"]
+
+
+class SimUltrasoundConfig(BaseModel):
+    """Parameters of the simulated scanner.
+
+    Attributes:
+        shape_px: image (height, width) in pixels (paper: 512 × 512).
+        spacing_mm: pixel size (Sx lateral, Sy axial), millimetres (Telemed SDK: 0.2, 0.2).
+        imaging: image formation parameters (frequency, PSF, TGC, dynamic range, target
+            echogenicity override, ...); the error terms come from the world's error model.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    shape_px: tuple[int, int] = (512, 512)
+    spacing_mm: tuple[float, float] = (0.2, 0.2)
+    imaging: BModeSettings = Field(default_factory=BModeSettings)
+
+
+class SimUltrasound(UltrasoundSource):
+    """B-mode frames rendered from ``context.world`` (a ``SimWorld``)."""
+
+    capabilities = frozenset({Capability.SIMULATED})
+
+    def __init__(self, config: SimUltrasoundConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+        self.config: SimUltrasoundConfig = config
+        self._sim: BModeSimulator | None = None
+        self._index = 0
+
+    @property
+    def world(self) -> Any:
+        """The shared simulated world."""
+        return self.context.world
+
+    @property
+    def simulator(self) -> BModeSimulator:
+        """The image formation model (after ``connect()``)."""
+        if self._sim is None:
+            raise DeviceError("used before connect()", device=self.name)
+        return self._sim
+
+    def _connect(self) -> None:
+        world = self.world
+        if world is None:
+            raise DeviceError("the simulated ultrasound needs a simulated world",
+                              device=self.name)
+        # One scatterer field per run: drawn once from the world's seeded stream.
+        seed = int(world.rng("ultrasound").integers(0, 2**31 - 1))
+        self._sim = BModeSimulator(
+            probe=world.tool_true.probe, noise=world.errors.ultrasound, seed=seed,
+            shape=self.config.shape_px, spacing_mm=self.config.spacing_mm,
+            settings=self.config.imaging)
+        self._index = 0
+
+    def _close(self) -> None:
+        self._sim = None
+
+    def frame(self) -> UltrasoundFrame:
+        """The frame at the world's current state (probe_pose None: the engine stamps it)."""
+        self._require_connected()
+        world = self.world
+        contact = world.contact
+        state = world.contact_state()
+        image = self.simulator.render(
+            world.phantom.tissue, np.asarray(world.probe_pose_true(), dtype=float),
+            displacement_fn=contact.displacement, footprint_fn=contact.footprint_contact,
+            needle=world.needle_truth())
+        frame = UltrasoundFrame(image=image, spacing_mm=self.config.spacing_mm,
+                                origin_px=(self.config.shape_px[1] / 2.0, 0.0),
+                                timestamp=float(world.time_s),
+                                in_contact=bool(state.in_contact), index=self._index)
+        self._index += 1
+        return frame
+
+
+def make_ultrasound(config: SimUltrasoundConfig, context: BuildContext) -> SimUltrasound:
+    """Factory for the ``ultrasound``/``pybullet`` component; needs ``context.world``."""
+    if context.world is None:
+        raise ConfigError(["ultrasound.pybullet: needs the simulated world (a `world:` "
+                           "section with the pybullet world in the profile)"])
+    return SimUltrasound(config, context)
