@@ -3,12 +3,13 @@
 The patch is described in a right-handed frame ``(a1, a2, a3)``: ``a3`` its mean outward
 normal, ``a1`` the sweep direction (the patch's principal in-plane axis, or a base axis
 projected onto the patch plane; signed so that ``a1 · y_B ≥ 0``), ``a2 = a3 × a1``. The planner
-lays ``n`` parallel sweep lines along ``a1``, spaced evenly across ``a2`` over the patch
-(``sweeps``, or ``sweep_spacing_m`` centred), clips each line to the patch and puts ``m`` poses
-on it (``poses_per_sweep``, or one every ``step_m``). Sweeps run in serpentine order (even
-sweeps along +a1, odd ones back). Each position is the smoothed skin surface under the grid
-point (:class:`~autobiopsy.plugins.planning.surface.SkinSurface`), and the probe z axis is the
-inward normal there (tilt from ``-a3`` limited to ``max_tilt_rad``).
+lays ``n`` parallel sweep lines along ``a1`` across ``a2``: the centres of ``sweeps`` equal
+bands of the patch's width, or, without a count, lines ``sweep_spacing_m`` apart whose
+±spacing/2 bands cover the width. Each line is clipped to the patch's convex hull and gets
+``m`` poses from end to end (``poses_per_sweep``, or one every ``step_m``, centred). Sweeps
+run in serpentine order (even sweeps along +a1, odd ones back). Each position is the smoothed
+skin surface under the grid point (:class:`~autobiopsy.plugins.planning.surface.SkinSurface`),
+and the probe z axis is the inward normal there (tilt from ``-a3`` limited to ``max_tilt_rad``).
 
 Orientation (the paper's equation, :func:`autobiopsy.transforms.look_rotation`):
 ``x = z × r / |z × r|``, ``y = z × x``, with the reference ``r``:
@@ -32,7 +33,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, QhullError
 
 from autobiopsy import transforms as tf
 from autobiopsy.context import BuildContext
@@ -127,7 +128,8 @@ def patch_frame(surface: SkinSurface, axis: Literal["principal", "x", "y"]) -> P
 
 
 def _positions(lo: float, hi: float, count: int | None, spacing: float) -> FloatArray:
-    """Evenly spaced values over [lo, hi]: ``count`` of them, or centred at ``spacing``."""
+    """Poses along a sweep over [lo, hi], ends included: ``count`` of them, or one every
+    ``spacing`` centred on the interval."""
     if count is not None:
         if count == 1:
             return np.array([(lo + hi) / 2.0])
@@ -136,6 +138,33 @@ def _positions(lo: float, hi: float, count: int | None, spacing: float) -> Float
     mid = (lo + hi) / 2.0
     out: FloatArray = mid + (np.arange(n, dtype=np.float64) - (n - 1) / 2.0) * spacing
     return out
+
+
+def _sweep_lines(lo: float, hi: float, count: int | None, spacing: float) -> FloatArray:
+    """Sweep-line offsets across [lo, hi]: the centres of ``count`` equal bands, or, without
+    a count, as many lines ``spacing`` apart as it takes for their bands to cover the width
+    (each line covers ±spacing/2), centred on the interval."""
+    width = hi - lo
+    n = count if count is not None else max(1, int(np.ceil(width / spacing - 1e-9)))
+    pitch = width / n if count is not None else spacing
+    mid = (lo + hi) / 2.0
+    out: FloatArray = mid + (np.arange(n, dtype=np.float64) - (n - 1) / 2.0) * pitch
+    return out
+
+
+def _chord(hull_uv: FloatArray, v: float) -> tuple[float, float] | None:
+    """(u_min, u_max) where the line ``v = const`` crosses the convex polygon ``hull_uv``
+    (K, 2), or None if it misses."""
+    a = hull_uv
+    b = np.roll(hull_uv, -1, axis=0)
+    us: list[float] = []
+    for (ua, va), (ub, vb) in zip(a, b, strict=True):
+        if (va - v) * (vb - v) <= 0.0:
+            if abs(vb - va) < 1e-15:
+                us += [float(ua), float(ub)]
+            else:
+                us.append(float(ua + (v - va) / (vb - va) * (ub - ua)))
+    return (min(us), max(us)) if us else None
 
 
 def _limit_tilt(n: FloatArray, a3: FloatArray, max_tilt: float) -> FloatArray:
@@ -171,14 +200,15 @@ class MultiSweepPlanner(ScanPlanner):
         if float(u.max() - u.min()) - 2 * cfg.edge_margin_m < cfg.min_extent_m:
             raise PlanningFailed(f"patch is {1e3 * float(u.max() - u.min()):.1f} mm long along "
                                  f"the sweep; need {1e3 * cfg.min_extent_m:.1f} mm plus margins")
+        try:
+            hull = ConvexHull(uvh[:, :2])
+        except QhullError:
+            raise PlanningFailed("the patch is degenerate (its points lie on a line)") from None
+        hull_uv = uvh[hull.vertices, :2]
         v_lo, v_hi = float(v.min()) + cfg.edge_margin_m, float(v.max()) - cfg.edge_margin_m
         if v_hi < v_lo:
             raise PlanningFailed("patch is narrower than twice the edge margin")
-        lines = _positions(v_lo, v_hi, cfg.sweeps, cfg.sweep_spacing_m)
-
-        tree2 = cKDTree(uvh[:, :2])
-        nn, _ = tree2.query(uvh[:, :2], k=2)
-        band = max(2.0 * float(np.median(nn[:, 1])), 0.002)
+        lines = _sweep_lines(v_lo, v_hi, cfg.sweeps, cfg.sweep_spacing_m)
         ref = frame.axes[0] if cfg.image_plane == "across" else frame.axes[1]
         uv_basis = frame.axes[:2]
         a3 = frame.axes[2]
@@ -189,13 +219,12 @@ class MultiSweepPlanner(ScanPlanner):
         order: list[int] = []
         done = 0
         for v_i in lines:
-            near = np.abs(v - v_i) <= band
-            if not np.any(near):
+            chord = _chord(hull_uv, float(v_i))
+            if chord is None:
                 continue
-            u_lo = float(u[near].min()) + cfg.edge_margin_m
-            u_hi = float(u[near].max()) - cfg.edge_margin_m
+            u_lo, u_hi = chord[0] + cfg.edge_margin_m, chord[1] - cfg.edge_margin_m
             if u_hi < u_lo:
-                u_lo = u_hi = (u_lo + u_hi) / 2.0
+                u_lo = u_hi = (chord[0] + chord[1]) / 2.0
             us = _positions(u_lo, u_hi, cfg.poses_per_sweep, cfg.step_m)
             if cfg.serpentine and done % 2 == 1:
                 us = us[::-1]
