@@ -110,6 +110,15 @@ class ContactState:
         return float(self.force_b @ self.normal_b)
 
 
+def _cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of (N, 3) arrays (cheaper than ``np.cross`` for small N)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def _empty_state() -> ContactState:
     return ContactState(force_b=np.zeros(3), measured_force_b=np.zeros(3), in_contact=False,
                         indentation_m=-np.inf, mean_indentation_m=0.0, point_b=np.zeros(3),
@@ -163,22 +172,23 @@ class TissueContact:
         R, t = T[:3, :3], T[:3, 3]
         offsets = self._samples_u @ R.T
         pts = offsets + t
-        delta, normals = self._indentation(pts)
+        # the face samples and, last, the face centre in one skin query
+        delta_all, normals_all = self._indentation(np.vstack([pts, t]))
+        delta, normals = delta_all[:-1], normals_all[:-1]
+        centre_delta, centre_normal = float(delta_all[-1]), normals_all[-1]
         v = np.asarray(velocity_b, dtype=float)
         touching = delta > 0.0
-        centre_delta, centre_normal = self._indentation(t[None, :])
         if not touching.any():
-            noise = self._noise()
             self.state = ContactState(
-                force_b=np.zeros(3), measured_force_b=noise, in_contact=False,
-                indentation_m=float(centre_delta[0]), mean_indentation_m=0.0, point_b=t.copy(),
-                normal_b=centre_normal[0], contact_fraction=0.0, probe_pose_b=T)
+                force_b=np.zeros(3), measured_force_b=self._noise(), in_contact=False,
+                indentation_m=centre_delta, mean_indentation_m=0.0, point_b=t.copy(),
+                normal_b=centre_normal, contact_fraction=0.0, probe_pose_b=T)
             return self.state
+        vn = normals @ v
         if angular_velocity_b is not None:
-            vi = v + np.cross(np.asarray(angular_velocity_b, dtype=float), offsets)
-        else:
-            vi = np.broadcast_to(v, pts.shape)
-        vn = np.einsum("ij,ij->i", vi, normals)
+            w = np.asarray(angular_velocity_b, dtype=float)
+            # (w x r)·n = w·(r x n)
+            vn = vn + _cross_rows(offsets, normals) @ w
         f = np.where(touching, np.maximum(0.0, self._k_i * delta - self._d_i * vn), 0.0)
         force = f @ normals
         total = float(f.sum())
@@ -192,8 +202,8 @@ class TissueContact:
         mean_delta = float(np.maximum(delta, 0.0).sum() / self._n)
         self.state = ContactState(
             force_b=force, measured_force_b=force + self._noise(), in_contact=True,
-            indentation_m=float(centre_delta[0]), mean_indentation_m=mean_delta,
-            point_b=point, normal_b=centre_normal[0],
+            indentation_m=centre_delta, mean_indentation_m=mean_delta,
+            point_b=point, normal_b=centre_normal,
             contact_fraction=float(touching.mean()), probe_pose_b=T)
         return self.state
 

@@ -111,7 +111,8 @@ class PhantomConfig(_Config):
             (amplitude uniform in ±``bump_amplitude_m``, width ×0.6…1.4 of ``bump_width_m``).
         navel_depth_m: depth of the navel dimple.
         landmarks_m: anatomical landmark positions (x_M, y_M) on the skin.
-        marker_radius_m: radius of the coloured marker discs stuck on the landmarks.
+        marker_radius_m: radius of the coloured marker discs stuck on the landmarks (a disc
+            rests on the skin at its rim, so it bridges the navel's dimple).
         marker_colors: RGB of each marker.
         skin_color: RGB of the mannequin skin.
         agar_center_m: agar block centre (x_M, y_M); agar_size_m: its (x, y) size;
@@ -147,7 +148,7 @@ class PhantomConfig(_Config):
     bump_count: int = Field(default=14, ge=0, le=200)
     bump_amplitude_m: float = Field(default=0.004, ge=0, le=0.03)
     bump_width_m: float = Field(default=0.025, gt=0.002, le=0.2)
-    navel_depth_m: float = Field(default=0.004, ge=0, le=0.02)
+    navel_depth_m: float = Field(default=0.003, ge=0, le=0.02)
     landmarks_m: dict[str, tuple[float, float]] = Field(default_factory=lambda: {
         "left_chest": (0.09, 0.20), "right_chest": (-0.09, 0.20), "navel": (0.0, -0.04)})
     marker_radius_m: float = Field(default=0.012, gt=0, le=0.05)
@@ -354,8 +355,7 @@ class Phantom:
             a, b = cfg.landmarks_m[name]
             self.landmarks[name] = self._surface_point_m(a, b)
             ja, jb = rng.normal(0.0, 1.0, 2) * keypoint_placement_sd_m
-            self.markers[name] = self._surface_point_m(a + ja, b + jb)
-            self.marker_normals[name] = self.skin_normal(self.markers[name][None, :2])[0]
+            self.markers[name], self.marker_normals[name] = self._sticker(a + ja, b + jb)
         self.marker_colors: dict[str, tuple[int, int, int]] = {
             k: tuple(v) for k, v in cfg.marker_colors.items()}  # type: ignore[misc]
         self.lesions: list[TrueLesion] = self._place_lesions()
@@ -391,6 +391,21 @@ class Phantom:
         else:
             h, _, _ = body.height(np.array([a]), np.array([b]))
         return tf.apply(self.T_B_M, np.array([a, b, h[0]]))
+
+    def _sticker(self, a: float, b: float) -> tuple[FloatArray, FloatArray]:
+        """Centre (B) and normal of a flat marker disc stuck on the skin at (a, b): the disc
+        rests on the skin at its rim, so over a dimple (the navel) it bridges it."""
+        r = self.config.marker_radius_m
+        ang = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+        rim = np.column_stack([a + r * np.cos(ang), b + r * np.sin(ang)])
+        pts = np.vstack([[a, b], rim])
+        h = self._interp(pts)[:, 0]
+        n_local = np.array([-(h[1:] * np.cos(ang)).sum(), -(h[1:] * np.sin(ang)).sum(),
+                            6.0 * r])  # plane fit through the rim: slope = 2·Σh·cos/(12·r)
+        n_local /= np.linalg.norm(n_local)
+        z = max(h[0], float(h[1:].mean()))
+        centre = tf.apply(self.T_B_M, np.array([a, b, z]))
+        return centre, self.T_B_M[:3, :3] @ n_local
 
     def _place_lesions(self) -> list[TrueLesion]:
         cfg = self.config
@@ -476,17 +491,22 @@ class Phantom:
         """(N, 3) [h, dh/da, dh/db] at mannequin (a, b) points (N, 2); few numpy calls, so a
         handful of points costs microseconds."""
         a0, b0, d, na, nb, table = self._grid
-        f = (ab - (a0, b0)) / d
-        i = np.clip(f.astype(np.int64), 0, (na - 2, nb - 2))
-        t = np.clip(f - i, 0.0, 1.0)
+        f = (ab - (a0, b0)) * (1.0 / d)
+        i = f.astype(np.int64)
+        t = f - i
+        outside = (f < 0.0) | (f >= (na - 1, nb - 1))
+        if outside.any():
+            i = np.minimum(np.maximum(i, 0), (na - 2, nb - 2))
         k = i[:, 1] * na + i[:, 0]
         corners = table[k[:, None] + (0, 1, na, na + 1)]  # (N, 4, 3)
-        ta, tb = t[:, 0], t[:, 1]
-        w = np.column_stack([(1 - ta) * (1 - tb), ta * (1 - tb), (1 - ta) * tb, ta * tb])
+        ta = t[:, 0]
+        tb = t[:, 1]
+        ua = 1.0 - ta
+        ub = 1.0 - tb
+        w = np.stack([ua * ub, ta * ub, ua * tb, ta * tb], axis=1)
         v = np.einsum("nk,nkc->nc", w, corners)
-        outside = (f < 0).any(axis=1) | (f[:, 0] > na - 2) | (f[:, 1] > nb - 2)
         if outside.any():
-            v[outside] = 0.0
+            v[outside.any(axis=1)] = 0.0
         return v
 
     def skin_height_and_normal(self, xy: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -50,7 +50,8 @@ def test_normals_match_the_height_gradient(phantom: Phantom) -> None:
 def test_markers_sit_on_the_skin_near_their_landmarks(phantom: Phantom) -> None:
     assert set(phantom.markers) == {"left_chest", "right_chest", "navel"}
     for name, m in phantom.markers.items():
-        assert m[2] == pytest.approx(phantom.skin_height(m[None, :2])[0], abs=1e-4)
+        skin = phantom.skin_height(m[None, :2])[0]
+        assert 0.0 <= m[2] - skin < 0.004  # the disc rests on the skin (bridging the navel)
         off = np.linalg.norm(m[:2] - phantom.landmarks[name][:2])
         assert 0 < off < 0.02
         assert len(phantom.marker_colors[name]) == 3
@@ -59,7 +60,8 @@ def test_markers_sit_on_the_skin_near_their_landmarks(phantom: Phantom) -> None:
     assert phantom.markers["navel"][1] < phantom.markers["left_chest"][1]
     exact = Phantom(PhantomConfig(), seed=7, keypoint_placement_sd_m=0.0)
     for name in exact.markers:
-        assert np.allclose(exact.markers[name], exact.landmarks[name])
+        assert np.allclose(exact.markers[name][:2], exact.landmarks[name][:2])
+        assert exact.markers[name][2] - exact.landmarks[name][2] == pytest.approx(0, abs=0.004)
 
 
 def test_lesions_inside_agar_at_depth(phantom: Phantom) -> None:

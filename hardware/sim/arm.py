@@ -1,0 +1,277 @@
+"""The simulated iiwa 7 (plugin ``arm: pybullet``): joint position and joint torque control at
+1 kHz in the shared :class:`~autobiopsy.hardware.sim.world.SimWorld`.
+
+Each ``servo_*`` call applies one command for one physics step (``world.time_step_s``) and
+returns the state at its end.
+
+- ``servo_joint_positions(q)``: PyBullet's POSITION_CONTROL servo towards ``q`` with the
+  world's gains and the iiwa 7 torque limits as the motors' maximum force — a stiff position
+  controller, like KUKA's position mode.
+- ``servo_joint_torques(tau)``: the motors are released (VELOCITY_CONTROL, force 0) and
+  ``tau`` is applied as is. **Gravity is not compensated by the arm**: the controller must add
+  g(q) (and, if it wants, Coriolis terms) itself, e.g. from pinocchio on the same URDF
+  (:attr:`description`). ``SimArmConfig.gravity_compensation = True`` makes the arm add
+  PyBullet's g(q), like a robot whose torque interface is gravity-compensated.
+
+Safety: a commanded or reached joint position beyond the limits, a joint speed above the iiwa
+7 velocity limits or a torque command above the torque limits stops the arm (holds position)
+and raises :class:`~autobiopsy.errors.JointLimitExceeded`; the flange or the probe leaving the
+workspace box stops the arm and raises :class:`~autobiopsy.errors.WorkspaceViolation`.
+
+The state carries the measured contact force (with the error model's sensor noise) as the
+probe wrench and the contact flag; the flange pose is the arm's own (exact) kinematics.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+import pybullet as p
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from autobiopsy.context import BuildContext
+from autobiopsy.devices import Arm, ArmState, Capability, RobotDescription
+from autobiopsy.errors import ConfigError, DeviceFault, JointLimitExceeded, WorkspaceViolation
+from autobiopsy.hardware.sim.world import SimWorld
+from autobiopsy.model import Pose
+from autobiopsy.tool import ToolModel
+
+__all__ = ["SimArm", "SimArmConfig", "world_from_context"]
+
+FloatArray = NDArray[np.float64]
+
+
+class SimArmConfig(BaseModel):
+    """Parameters of the simulated arm.
+
+    Attributes:
+        workspace_lower_m, workspace_upper_m: box (base frame) the flange and the probe must
+            stay in.
+        velocity_limit_scale: joint speeds above this share of the iiwa 7 limits stop the arm.
+        limit_tolerance_rad: reached positions may overshoot a joint limit by this much.
+        gravity_compensation: add PyBullet's g(q) to torque commands (default False: the
+            controller compensates gravity itself).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    workspace_lower_m: tuple[float, float, float] = (-0.9, -0.9, 0.05)
+    workspace_upper_m: tuple[float, float, float] = (0.95, 0.9, 1.4)
+    velocity_limit_scale: float = Field(default=1.0, gt=0, le=2)
+    limit_tolerance_rad: float = Field(default=0.005, ge=0)
+    gravity_compensation: bool = False
+
+
+def world_from_context(context: BuildContext, what: str) -> SimWorld:
+    """The shared :class:`SimWorld` of ``context`` or a :class:`ConfigError` saying how to
+    get one."""
+    world = context.world
+    if world is None:
+        raise ConfigError([f"{what}: simulated devices need `world: {{plugin: pybullet}}` in "
+                           "the profile"])
+    if not isinstance(world, SimWorld):
+        raise ConfigError([f"{what}: needs the pybullet world, got {type(world).__name__}"])
+    return world
+
+
+class SimArm(Arm):
+    """The simulated arm (see the module docstring). Built by ``factory(config, context)``
+    with ``context.world`` a :class:`SimWorld`."""
+
+    capabilities: ClassVar[frozenset[Capability]] = frozenset({
+        Capability.JOINT_POSITION, Capability.JOINT_TORQUE, Capability.FORCE_SENSING,
+        Capability.CONTACT_SENSING, Capability.SIMULATED})
+
+    config: SimArmConfig
+
+    def __init__(self, config: SimArmConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+        self._world: SimWorld | None = context.world
+        self._last_tau = np.zeros(7)
+        self._counts = {"position_steps": 0, "torque_steps": 0, "stops": 0}
+        self._max_force = 0.0
+        self._connected_wall = 0.0
+
+    # --- properties ----------------------------------------------------------------------
+    @property
+    def world(self) -> SimWorld:
+        """The shared world."""
+        return world_from_context(self.context, "arm.pybullet")
+
+    @property
+    def description(self) -> RobotDescription:
+        """iiwa 7 R800 kinematics, limits and URDF (with the tool)."""
+        return self.world.description
+
+    @property
+    def tool(self) -> ToolModel:
+        """The nominal tool (CAD ``T_E_U``, ``T_E_C``); the world holds the true one."""
+        return self.world.tool
+
+    @property
+    def control_period_s(self) -> float:
+        """One physics step, seconds."""
+        return self.world.dt
+
+    # --- lifecycle -----------------------------------------------------------------------
+    def _connect(self) -> None:
+        world = self.world
+        if world.closed:
+            raise DeviceFault("the simulated world is closed", device=self.name)
+        world.hold_arm()
+        self._connected_wall = time.perf_counter()
+
+    def _close(self) -> None:
+        self.stop()
+
+    # --- control -------------------------------------------------------------------------
+    def servo_joint_positions(self, q: np.ndarray) -> ArmState:
+        """Track joint positions ``q`` (rad) for one step with the position servo."""
+        self._require_connected()
+        target = self._vector(q, "q")
+        d = self.description
+        if np.any(target < d.q_min) or np.any(target > d.q_max):
+            self.stop()
+            bad = np.flatnonzero((target < d.q_min) | (target > d.q_max))
+            raise JointLimitExceeded(f"commanded joint(s) {[int(i) + 1 for i in bad]} beyond "
+                                     f"their position limits: {np.round(target[bad], 4)}")
+        world = self.world
+        world.command_positions(target)
+        world.step(1)
+        self._counts["position_steps"] += 1
+        return self._checked_state()
+
+    def servo_joint_torques(self, tau: np.ndarray) -> ArmState:
+        """Apply joint torques ``tau`` (N·m) for one step. Gravity is NOT added unless
+        ``gravity_compensation`` is set: the controller supplies it."""
+        self._require_connected()
+        cmd = self._vector(tau, "tau")
+        d = self.description
+        if np.any(np.abs(cmd) > d.tau_max):
+            self.stop()
+            bad = np.flatnonzero(np.abs(cmd) > d.tau_max)
+            raise JointLimitExceeded(f"torque command on joint(s) {[int(i) + 1 for i in bad]} "
+                                     f"beyond the limits: {np.round(cmd[bad], 2)} N·m")
+        world = self.world
+        if self.config.gravity_compensation:
+            cmd = cmd + self._gravity()
+        world.command_torques(cmd)
+        world.step(1)
+        self._last_tau = cmd
+        self._counts["torque_steps"] += 1
+        return self._checked_state()
+
+    def _gravity(self) -> FloatArray:
+        world = self.world
+        n = p.getNumJoints(world.robot_id, physicsClientId=world.client)
+        movable = [j for j in range(n) if p.getJointInfo(world.robot_id, j,
+                   physicsClientId=world.client)[2] != p.JOINT_FIXED]
+        states = p.getJointStates(world.robot_id, movable, physicsClientId=world.client)
+        q = [s[0] for s in states]
+        zeros = [0.0] * len(movable)
+        g = p.calculateInverseDynamics(world.robot_id, q, zeros, zeros,
+                                       physicsClientId=world.client)
+        index = {j: i for i, j in enumerate(movable)}
+        return np.array([g[index[j]] for j in world.arm_joints])
+
+    def stop(self) -> None:
+        """Hold the current position. Safe at any time, also when disconnected or after the
+        world closed."""
+        world = self._world if self._world is not None else self.context.world
+        if not isinstance(world, SimWorld) or world.closed:
+            return
+        world.hold_arm()
+        self._counts["stops"] += 1
+
+    # --- state ---------------------------------------------------------------------------
+    def state(self) -> ArmState:
+        """Joints, flange pose, measured probe wrench and contact flag at the current time."""
+        self._require_connected()
+        return self._state()
+
+    def _state(self) -> ArmState:
+        world = self.world
+        q, dq, tau = world.joint_states()
+        if world.arm_mode == "torque":
+            tau = self._last_tau.copy()
+        T_B_E = world.flange_pose_true()
+        contact = world.contact_state()
+        force = contact.measured_force_b
+        tip = T_B_E[:3, :3] @ self.tool.T_E_U.matrix[:3, 3] + T_B_E[:3, 3]
+        if contact.in_contact:
+            r = contact.point_b - tip
+            moment = np.array([r[1] * force[2] - r[2] * force[1],
+                               r[2] * force[0] - r[0] * force[2],
+                               r[0] * force[1] - r[1] * force[0]])
+        else:
+            moment = np.zeros(3)
+        self._max_force = max(self._max_force, float(np.linalg.norm(contact.force_b)))
+        # built without re-validation: every field is produced here with the right shape
+        flange = Pose.model_construct(matrix=T_B_E, parent="B", child="E")
+        return ArmState.model_construct(time_s=world.time_s, q=q, dq=dq, tau=tau,
+                                        flange_pose=flange,
+                                        wrench=np.concatenate([force, moment]),
+                                        in_contact=bool(contact.in_contact))
+
+    def _checked_state(self) -> ArmState:
+        st = self._state()
+        d = self.description
+        tol = self.config.limit_tolerance_rad
+        over = (st.q < d.q_min - tol) | (st.q > d.q_max + tol)
+        if over.any():
+            self.stop()
+            raise JointLimitExceeded(f"joint(s) {[int(i) + 1 for i in np.flatnonzero(over)]} "
+                                     f"reached their position limits: "
+                                     f"{np.round(st.q[over], 4)} rad")
+        fast = np.abs(st.dq) > d.dq_max * self.config.velocity_limit_scale
+        if fast.any():
+            self.stop()
+            raise JointLimitExceeded(f"joint(s) {[int(i) + 1 for i in np.flatnonzero(fast)]} "
+                                     f"exceed their velocity limits: "
+                                     f"{np.round(st.dq[fast], 3)} rad/s")
+        lo = np.asarray(self.config.workspace_lower_m)
+        hi = np.asarray(self.config.workspace_upper_m)
+        T = st.flange_pose.matrix
+        probe = T[:3, :3] @ self.tool.T_E_U.matrix[:3, 3] + T[:3, 3]
+        for name, pt in (("flange", T[:3, 3]), ("probe", probe)):
+            if np.any(pt < lo) or np.any(pt > hi):
+                self.stop()
+                raise WorkspaceViolation(f"{name} at {np.round(pt, 4)} m left the workspace box "
+                                         f"{lo.tolist()}..{hi.tolist()}")
+        return st
+
+    def _vector(self, value: np.ndarray, what: str) -> FloatArray:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+        if arr.shape != (7,) or not np.all(np.isfinite(arr)):
+            self.stop()
+            raise JointLimitExceeded(f"{what} must be 7 finite values, got {arr.shape}")
+        return arr
+
+    # --- bookkeeping ---------------------------------------------------------------------
+    def stats(self) -> dict[str, Any]:
+        """Sim time, wall time spent stepping, real-time factor, step counts, peak force."""
+        world = self._world if isinstance(self._world, SimWorld) else None
+        out: dict[str, Any] = dict(self._counts)
+        out["max_contact_force_n"] = self._max_force
+        if world is not None:
+            ws = world.stats()
+            out.update(sim_time_s=ws["sim_time_s"], step_wall_s=ws["step_wall_s"],
+                       real_time_factor=ws["real_time_factor"])
+            if self._connected_wall:
+                out["wall_time_s"] = time.perf_counter() - self._connected_wall
+        return out
+
+
+class SimArmGui(SimArm):
+    """The simulated arm in a world with the PyBullet window open."""
+
+    capabilities: ClassVar[frozenset[Capability]] = SimArm.capabilities | {Capability.GUI}
+
+
+def make_arm(config: SimArmConfig, context: BuildContext) -> SimArm:
+    """Factory of ``arm: pybullet`` (needs ``context.world``)."""
+    world = world_from_context(context, "arm.pybullet")
+    return SimArmGui(config, context) if world.config.gui else SimArm(config, context)

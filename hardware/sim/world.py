@@ -1,0 +1,510 @@
+"""The simulated rig's world: one PyBullet physics client holding the iiwa 7 with its tool, the
+table and the mannequin phantom, stepped at 1 kHz with an explicit tissue-contact model.
+
+Every simulated device of a run shares one :class:`SimWorld` through ``context.world``. The
+world owns the physics client and the truth: the true flange, probe and camera poses (the
+probe and camera carry the run's seeded calibration errors), the contact state, the lesions
+and the needle. Devices read what a real device could measure; only evaluators read the truth.
+
+Each :meth:`SimWorld.step` applies the contact force computed at the end of the previous step
+to the probe (``applyExternalForce``, WORLD_FRAME, at the contact point), advances PyBullet by
+``time_step_s`` and recomputes the contact from the new TRUE probe pose and velocity. The
+contact model is explicit (:mod:`~autobiopsy.hardware.sim.contact`), not PyBullet's
+``contactStiffness``; the phantom is a visual body only, nothing collides with it.
+
+Frames: everything the API returns is in the robot base frame B. The robot base sits at
+``base_position_m``/``base_yaw_rad`` in PyBullet's world frame W (default W = B); renderers that
+use PyBullet's camera need :attr:`SimWorld.T_W_B`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import pybullet as p
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from autobiopsy import transforms as tf
+from autobiopsy.devices import NeedleTruth, RobotDescription, TrueLesion, World
+from autobiopsy.errors import ConfigError, NeedleError
+from autobiopsy.hardware.sim import robot_urdf
+from autobiopsy.hardware.sim.contact import ContactConfig, ContactState, TissueContact
+from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel, parse
+from autobiopsy.hardware.sim.phantom import AIR, Phantom, PhantomConfig, seeded_rng
+from autobiopsy.model import Atlas, Pose
+from autobiopsy.tool import ToolModel
+
+__all__ = ["SimWorld", "WorldConfig", "perturb"]
+
+FloatArray = NDArray[np.float64]
+
+
+class WorldConfig(BaseModel):
+    """The simulated world (``world: {plugin: pybullet, params: ...}`` in a profile).
+
+    Attributes:
+        gui: open the PyBullet window (default headless DIRECT).
+        time_step_s: physics and control period (1 kHz).
+        gravity_m_s2: gravity along -z.
+        phantom: the mannequin, agar block and targets.
+        contact: probe–skin contact and compression.
+        errors: the error model: ``perfect``, ``default`` or a mapping of overrides.
+        tool: the nominal tool (CAD ``T_E_U``, ``T_E_C``); default
+            :func:`~autobiopsy.hardware.sim.robot_urdf.sim_tool`.
+        base_position_m: robot base position in PyBullet's world frame.
+        base_yaw_rad: robot base yaw in PyBullet's world frame.
+        home_q: the arm's initial (and home) joint positions, rad.
+        position_gain, velocity_gain: PyBullet POSITION_CONTROL gains of the arm's joint
+            position servo (and of holding a position).
+    """
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+
+    gui: bool = False
+    time_step_s: float = Field(default=1e-3, gt=0, le=0.01)
+    gravity_m_s2: float = Field(default=9.81, ge=0)
+    phantom: PhantomConfig = Field(default_factory=PhantomConfig)
+    contact: ContactConfig = Field(default_factory=ContactConfig)
+    errors: ErrorModel = Field(default_factory=ErrorModel)
+    tool: ToolModel = Field(default_factory=robot_urdf.sim_tool)
+    base_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_yaw_rad: float = 0.0
+    home_q: tuple[float, float, float, float, float, float, float] = tuple(  # type: ignore[assignment]
+        float(v) for v in robot_urdf.HOME_Q)
+    position_gain: float = Field(default=0.3, gt=0, le=1)
+    velocity_gain: float = Field(default=1.0, gt=0, le=2)
+
+    @field_validator("errors", mode="before")
+    @classmethod
+    def _parse_errors(cls, value: Any) -> ErrorModel:
+        return parse(value)
+
+
+def perturb(T: FloatArray, cal: Calibration, rng: np.random.Generator) -> FloatArray:
+    """``T · [R(ω) t]`` with per-axis ``t ~ N(0, translation_sd_m)``, ``ω ~ N(0,
+    rotation_sd_rad)`` (a rigid calibration error; always draws, so streams stay aligned)."""
+    t = rng.normal(0.0, 1.0, 3) * cal.translation_sd_m
+    w = rng.normal(0.0, 1.0, 3) * cal.rotation_sd_rad
+    return np.asarray(T, dtype=float) @ tf.make(tf.from_axis_angle(w, float(np.linalg.norm(w))), t)
+
+
+def _pose_from_state(pos: Any, orn: Any) -> FloatArray:
+    R = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+    return tf.make(R, pos)
+
+
+class SimWorld(World):
+    """One simulated rig (see the module docstring).
+
+    Args:
+        config: the world's parameters.
+        seed: the run's seed; every random stream derives from it (:meth:`rng`).
+
+    Attributes:
+        client: PyBullet physics client id; robot_id: the arm's body id.
+        phantom: the :class:`Phantom`; contact: the :class:`TissueContact`.
+        errors: the :class:`ErrorModel`; tool: the nominal tool; tool_true: the tool with the
+            seeded calibration errors (``T_E_U``, ``T_E_C``).
+        time_s: simulated time, seconds.
+        description: the arm's :class:`RobotDescription` (URDF written to the cache dir).
+        arm_joints: PyBullet joint indices of the 7 arm joints.
+        arm_mode: ``"position"``, ``"torque"`` or ``"hold"`` (who drives the arm's motors).
+    """
+
+    def __init__(self, config: WorldConfig | None = None, seed: int = 0) -> None:
+        self.config = cfg = config if config is not None else WorldConfig()
+        self.seed = int(seed)
+        self.errors: ErrorModel = cfg.errors
+        self.tool: ToolModel = cfg.tool
+        self.time_s = 0.0
+        self.dt = cfg.time_step_s
+        self._closed = False
+        self.arm_mode = "hold"
+        self._steps = 0
+        self._step_wall_s = 0.0
+        self._created_wall = time.perf_counter()
+        self.T_W_B = tf.make(tf.rotz(cfg.base_yaw_rad), cfg.base_position_m)
+        self.T_B_W = tf.inverse(self.T_W_B)
+        self.tool_true = self._true_tool()
+        self._T_E_U_true = self.tool_true.T_E_U.matrix
+        # --- patient and contact
+        self.phantom = Phantom(cfg.phantom, seed=self.seed,
+                               keypoint_placement_sd_m=self.errors.keypoint_placement_sd_m)
+        self.contact = TissueContact(self.phantom, probe=self.tool.probe, config=cfg.contact,
+                                     errors=self.errors, rng=self.rng("contact/force_noise"))
+        # --- physics
+        self.urdf_path: Path = robot_urdf.write_urdf(self.tool)
+        home = np.asarray(cfg.home_q, dtype=float)
+        self.description: RobotDescription = robot_urdf.description(self.tool, self.urdf_path,
+                                                                    home_q=home)
+        self.client = p.connect(p.GUI if cfg.gui else p.DIRECT)
+        if self.client < 0:
+            raise ConfigError(["world.pybullet: cannot open a PyBullet client"
+                               + (" with a GUI (no display?)" if cfg.gui else "")])
+        try:
+            self._build_scene()
+        except Exception:
+            p.disconnect(self.client)
+            raise
+        # --- needle
+        ne = self.errors.needle
+        self._needle_tilt = float(self.rng("needle/tilt").normal(0.0, 1.0) * ne.tilt_sd_rad)
+        self._needle_bend_phase = float(self.rng("needle/deflection").uniform(0, 2 * np.pi))
+        self._angle_rng = self.rng("needle/angle")
+        self._needle_angle = 0.0
+        self._needle_angle_err = 0.0
+        self._needle_depth = 0.0
+        self.reset_arm(home)
+
+    # --- construction ------------------------------------------------------------------
+    def _true_tool(self) -> ToolModel:
+        T_E_U = perturb(self.tool.T_E_U.matrix, self.errors.probe_calibration,
+                        self.rng("calibration/probe"))
+        T_E_C = perturb(self.tool.T_E_C.matrix, self.errors.camera_calibration,
+                        self.rng("calibration/camera"))
+        return self.tool.model_copy(update={
+            "T_E_U": Pose(matrix=_clean(T_E_U), parent="E", child="U"),
+            "T_E_C": Pose(matrix=_clean(T_E_C), parent="E", child="C"),
+        })
+
+    def _build_scene(self) -> None:
+        c = self.client
+        cfg = self.config
+        p.setTimeStep(self.dt, physicsClientId=c)
+        p.setGravity(0, 0, -cfg.gravity_m_s2, physicsClientId=c)
+        p.setPhysicsEngineParameter(numSolverIterations=50, physicsClientId=c)
+        pos, orn = self._w_pose(np.eye(4))
+        self.robot_id = p.loadURDF(str(self.urdf_path), pos, orn, useFixedBase=True,
+                                   flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        joints: dict[str, int] = {}
+        links: dict[str, int] = {}
+        for j in range(p.getNumJoints(self.robot_id, physicsClientId=c)):
+            info = p.getJointInfo(self.robot_id, j, physicsClientId=c)
+            joints[info[1].decode()] = j
+            links[info[12].decode()] = j
+        self.arm_joints = [joints[n] for n in robot_urdf.ARM_JOINTS]
+        self.guide_joint = joints[robot_urdf.GUIDE_JOINT]
+        self.insertion_joint = joints[robot_urdf.INSERTION_JOINT]
+        self.flange_link = links[robot_urdf.FLANGE_LINK]
+        self.probe_link = links[robot_urdf.PROBE_LINK]
+        self.camera_link = links[robot_urdf.CAMERA_LINK]
+        self.needle_link = links[robot_urdf.NEEDLE_LINK]
+        for link in range(-1, p.getNumJoints(self.robot_id, physicsClientId=c)):
+            p.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0,
+                             jointDamping=0.0, physicsClientId=c)
+        for j in (self.guide_joint, self.insertion_joint):
+            p.setJointMotorControl2(self.robot_id, j, p.POSITION_CONTROL, targetPosition=0.0,
+                                    force=50.0, physicsClientId=c)
+        self._add_phantom_visuals()
+
+    def _w_pose(self, T_B_X: FloatArray) -> tuple[list[float], list[float]]:
+        """PyBullet (position, quaternion) in W of a pose given in B."""
+        T = self.T_W_B @ T_B_X
+        return list(T[:3, 3]), _quat(T[:3, :3])
+
+    def _add_phantom_visuals(self) -> None:
+        c = self.client
+        ph = self.phantom
+        v, t = ph.surface_mesh()
+        v_w = tf.apply(self.T_W_B, v)
+        skin = np.array([*ph.config.skin_color, 255]) / 255.0
+        vis = p.createVisualShape(p.GEOM_MESH, vertices=v_w.tolist(),
+                                  indices=t.ravel().tolist(), rgbaColor=skin.tolist(),
+                                  physicsClientId=c)
+        self.phantom_body = p.createMultiBody(baseMass=0, baseVisualShapeIndex=vis,
+                                              physicsClientId=c)
+        # table under the mannequin
+        centre = np.array([*ph.config.center_xy_m, ph.config.table_height_m - 0.01])
+        tv = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.35, 0.55, 0.01],
+                                 rgbaColor=[0.45, 0.45, 0.5, 1.0], physicsClientId=c)
+        pos, orn = self._w_pose(tf.make(tf.rotz(ph.config.yaw_rad), centre))
+        self.table_body = p.createMultiBody(baseMass=0, baseVisualShapeIndex=tv,
+                                            basePosition=pos, baseOrientation=orn,
+                                            physicsClientId=c)
+        self.marker_bodies: dict[str, int] = {}
+        thickness = 0.0015
+        for name, m in ph.markers.items():
+            n = ph.marker_normals[name]
+            rgba = [*(np.array(ph.marker_colors[name]) / 255.0), 1.0]
+            mv = p.createVisualShape(p.GEOM_CYLINDER, radius=ph.config.marker_radius_m,
+                                     length=thickness, rgbaColor=rgba, physicsClientId=c)
+            R = tf.look_rotation(n, (1.0, 0.0, 0.0)) if abs(n[0]) < 0.9 else tf.look_rotation(n)
+            pos, orn = self._w_pose(tf.make(R, m + n * (thickness / 2 - 0.0003)))
+            self.marker_bodies[name] = p.createMultiBody(
+                baseMass=0, baseVisualShapeIndex=mv, basePosition=pos, baseOrientation=orn,
+                physicsClientId=c)
+
+    # --- randomness ----------------------------------------------------------------------
+    def rng(self, stream: str = "") -> np.random.Generator:
+        """Independent, reproducible generator for ``(seed, stream)``."""
+        return seeded_rng(self.seed, f"world/{stream}")
+
+    # --- arm motors (used by the simulated arm) ------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ConfigError(["the simulated world is closed"])
+
+    def joint_states(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Arm joint positions (rad), velocities (rad/s) and applied motor torques (N·m)."""
+        states = p.getJointStates(self.robot_id, self.arm_joints, physicsClientId=self.client)
+        q = np.array([s[0] for s in states])
+        dq = np.array([s[1] for s in states])
+        tau = np.array([s[3] for s in states])
+        return q, dq, tau
+
+    def command_positions(self, q: FloatArray, max_torque: FloatArray | None = None) -> None:
+        """Drive the arm's joints towards ``q`` (rad) with PyBullet's position servo."""
+        n = len(self.arm_joints)
+        forces = (robot_urdf.TAU_MAX if max_torque is None else max_torque).tolist()
+        p.setJointMotorControlArray(
+            self.robot_id, self.arm_joints, p.POSITION_CONTROL, targetPositions=list(q),
+            targetVelocities=[0.0] * n, positionGains=[self.config.position_gain] * n,
+            velocityGains=[self.config.velocity_gain] * n, forces=forces,
+            physicsClientId=self.client)
+        self.arm_mode = "position"
+
+    def release_arm(self) -> None:
+        """Switch the arm's motors off (VELOCITY_CONTROL with zero force) for torque control."""
+        n = len(self.arm_joints)
+        p.setJointMotorControlArray(self.robot_id, self.arm_joints, p.VELOCITY_CONTROL,
+                                    targetVelocities=[0.0] * n, forces=[0.0] * n,
+                                    physicsClientId=self.client)
+        self.arm_mode = "torque"
+
+    def command_torques(self, tau: FloatArray) -> None:
+        """Apply joint torques ``tau`` (N·m) for the next step (releases the motors first if
+        needed). Nothing is added: gravity compensation is the controller's job."""
+        if self.arm_mode != "torque":
+            self.release_arm()
+        p.setJointMotorControlArray(self.robot_id, self.arm_joints, p.TORQUE_CONTROL,
+                                    forces=list(tau), physicsClientId=self.client)
+
+    def hold_arm(self) -> None:
+        """Hold the arm where it is (position servo at the current joints, zero velocity)."""
+        q, _, _ = self.joint_states()
+        self.command_positions(q)
+        self.arm_mode = "hold"
+
+    def reset_arm(self, q: FloatArray) -> None:
+        """Teleport the arm to ``q`` (rad) at rest, hold it there and refresh the contact."""
+        self._check_open()
+        for j, v in zip(self.arm_joints, np.asarray(q, dtype=float), strict=True):
+            p.resetJointState(self.robot_id, j, float(v), 0.0, physicsClientId=self.client)
+        self.command_positions(np.asarray(q, dtype=float))
+        self.arm_mode = "hold"
+        self.contact.reset()
+        self._update_contact()
+
+    # --- stepping ------------------------------------------------------------------------
+    def _flange_state(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """True ``T_B_E`` and the flange origin's linear and angular velocity in B."""
+        st = p.getLinkState(self.robot_id, self.flange_link, computeLinkVelocity=1,
+                            computeForwardKinematics=1, physicsClientId=self.client)
+        T_W_E = _pose_from_state(st[4], st[5])
+        R = self.T_B_W[:3, :3]
+        return self.T_B_W @ T_W_E, R @ np.asarray(st[6]), R @ np.asarray(st[7])
+
+    def _update_contact(self) -> ContactState:
+        T_B_E, v, w = self._flange_state()
+        T_B_U = T_B_E @ self._T_E_U_true
+        r = T_B_U[:3, 3] - T_B_E[:3, 3]
+        v_u = v + (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
+                   w[0] * r[1] - w[1] * r[0])
+        return self.contact.step(T_B_U, v_u, self.dt, angular_velocity_b=w)
+
+    def step(self, n: int = 1) -> ContactState:
+        """Advance physics and contact by ``n`` steps of ``time_step_s``; returns the contact
+        state at the new pose."""
+        self._check_open()
+        t0 = time.perf_counter()
+        c = self.client
+        st = self.contact.state
+        for _ in range(n):
+            if st.in_contact:
+                force_w = self.T_W_B[:3, :3] @ st.force_b
+                point_w = tf.apply(self.T_W_B, st.point_b)
+                p.applyExternalForce(self.robot_id, self.probe_link, force_w.tolist(),
+                                     point_w.tolist(), p.WORLD_FRAME, physicsClientId=c)
+            p.stepSimulation(physicsClientId=c)
+            self._steps += 1
+            self.time_s = self._steps * self.dt
+            st = self._update_contact()
+        self._step_wall_s += time.perf_counter() - t0
+        return st
+
+    def advance(self, duration_s: float) -> None:
+        """Let ``duration_s`` of simulated time pass while no arm controller runs (a blocking
+        needle motion, a pause): an arm under torque control is held where it is first."""
+        if self.arm_mode == "torque":
+            self.hold_arm()
+        self.step(max(1, round(duration_s / self.dt)))
+
+    # --- truth ---------------------------------------------------------------------------
+    def flange_pose_true(self) -> FloatArray:
+        """True ``T_B_E`` (4, 4) from PyBullet."""
+        return self._flange_state()[0]
+
+    def probe_pose_true(self) -> FloatArray:
+        """True ``T_B_U = T_B_E · tool_true.T_E_U`` (4, 4)."""
+        return self.flange_pose_true() @ self.tool_true.T_E_U.matrix
+
+    def camera_pose_true(self) -> FloatArray:
+        """True ``T_B_C = T_B_E · tool_true.T_E_C`` (4, 4)."""
+        return self.flange_pose_true() @ self.tool_true.T_E_C.matrix
+
+    def contact_state(self) -> ContactState:
+        """The contact at the current pose (updated every step)."""
+        return self.contact.state
+
+    def lesions_truth(self) -> list[TrueLesion]:
+        """True lesion centres and radii in the undeformed tissue, B."""
+        return list(self.phantom.lesions)
+
+    def lesions_now(self) -> list[TrueLesion]:
+        """True lesion centres where the probe's compression has moved them now, B."""
+        les = self.phantom.lesions
+        if not les:
+            return []
+        moved = self.contact.deformed(np.array([x.center for x in les]))
+        return [x.model_copy(update={"center": m}) for x, m in zip(les, moved, strict=True)]
+
+    def atlas(self) -> Atlas:
+        """The generic CT atlas that comes with the simulated patient."""
+        return self.phantom.atlas()
+
+    # --- needle --------------------------------------------------------------------------
+    def set_needle(self, angle_rad: float, depth_m: float) -> None:
+        """Move the guide joints to ``angle_rad`` (rad) and ``depth_m`` (m, insertion along the
+        guide). Each insertion (depth leaving 0) draws a new in-plane angle error
+        (``errors.needle.angle_sd_rad``); the out-of-plane tilt is fixed per run."""
+        self._check_open()
+        guide = self.tool.needle_guide
+        if not 0.0 <= depth_m <= guide.max_depth_m + 1e-9:
+            raise NeedleError(f"insertion depth {depth_m:.4f} m outside 0..{guide.max_depth_m} m")
+        if self._needle_depth <= 1e-9 < depth_m:  # a new insertion: a new alignment error
+            self._needle_angle_err = float(self._angle_rng.normal(0.0, 1.0)
+                                           * self.errors.needle.angle_sd_rad)
+        self._needle_angle = float(angle_rad)
+        self._needle_depth = float(depth_m)
+        c = self.client
+        for j, v in ((self.guide_joint, angle_rad), (self.insertion_joint, depth_m)):
+            p.resetJointState(self.robot_id, j, float(v), 0.0, physicsClientId=c)
+            p.setJointMotorControl2(self.robot_id, j, p.POSITION_CONTROL,
+                                    targetPosition=float(v), force=50.0, physicsClientId=c)
+
+    def needle_state(self) -> tuple[float, float]:
+        """Commanded (angle rad, depth m) of the guide joints."""
+        return self._needle_angle, self._needle_depth
+
+    def _needle_geometry(self, samples: int = 25) -> tuple[FloatArray, FloatArray, FloatArray,
+                                                            float]:
+        """(pivot (3,), unit direction (3,), curve points (samples, 3), depth in tissue)."""
+        T_B_U = self.probe_pose_true()
+        guide = self.tool.needle_guide
+        theta = self._needle_angle + self._needle_angle_err
+        tau = self._needle_tilt
+        d_u = np.array([np.sin(theta) * np.cos(tau), np.sin(tau), np.cos(theta) * np.cos(tau)])
+        pivot = tf.apply(T_B_U, guide.pivot_u)
+        d = T_B_U[:3, :3] @ d_u
+        depth = self._needle_depth
+        # where the straight needle enters the (deformed) tissue
+        s = np.linspace(0.0, guide.max_depth_m, 201)
+        pts = pivot + np.outer(s, d)
+        ref = pts - self.contact.displacement(pts)
+        inside = self.phantom.tissue(ref).label != AIR
+        s_entry = float(s[np.argmax(inside)]) if inside.any() else np.inf
+        s_in = max(0.0, depth - s_entry)
+        # deflection direction: fixed per run, perpendicular to the needle
+        e1 = np.cross(d, T_B_U[:3, 1])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(d, e1)
+        bend = np.cos(self._needle_bend_phase) * e1 + np.sin(self._needle_bend_phase) * e2
+        c = self.errors.needle.deflection_per_m
+        ss = np.linspace(0.0, depth, samples)
+        curve = pivot + np.outer(ss, d) + np.outer(c * np.maximum(ss - s_entry, 0.0) ** 2, bend)
+        return pivot, d, curve, s_in
+
+    def needle_curve(self, samples: int = 25) -> FloatArray | None:
+        """Points (samples, 3) along the true needle from the guide pivot to the tip (B), or
+        None when it is not inserted."""
+        if self._needle_depth <= 1e-6:
+            return None
+        return self._needle_geometry(samples)[2]
+
+    def needle_truth(self) -> NeedleTruth | None:
+        """The real needle: base = where it enters the skin (the pivot while still outside),
+        axis = unit chord from there to the tip, tip = the deflected tip; None when retracted.
+        Includes the guide tilt, the angle error and the deflection ``c·depth²`` of the part
+        in tissue, in the tissue's current (deformed) state."""
+        if self._needle_depth <= 1e-6:
+            return None
+        pivot, d, curve, s_in = self._needle_geometry()
+        tip = curve[-1]
+        if s_in <= 0.0:
+            return NeedleTruth(base=pivot, axis=d, tip=tip)
+        base = pivot + d * (self._needle_depth - s_in)
+        axis = tip - base
+        return NeedleTruth(base=base, axis=axis / np.linalg.norm(axis), tip=tip)
+
+    # --- bookkeeping ---------------------------------------------------------------------
+    def stats(self) -> dict[str, float]:
+        """Simulated time, wall time spent stepping, and their ratio (real-time factor)."""
+        wall = self._step_wall_s
+        return {"sim_time_s": self.time_s, "step_wall_s": wall, "steps": float(self._steps),
+                "real_time_factor": self.time_s / wall if wall > 0 else 0.0}
+
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` has run."""
+        return self._closed
+
+    def close(self) -> None:
+        """Disconnect the physics client. Idempotent."""
+        if not self._closed:
+            self._closed = True
+            with contextlib.suppress(p.error):  # already gone (GUI window closed)
+                p.disconnect(self.client)
+
+    def __enter__(self) -> SimWorld:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+def _clean(T: FloatArray) -> FloatArray:
+    out = np.array(T, dtype=float)
+    out[:3, :3] = tf.orthonormalize(out[:3, :3])
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+def _quat(R: FloatArray) -> list[float]:
+    """Quaternion (x, y, z, w) of a rotation matrix."""
+    m = np.asarray(R, dtype=float)
+    tr = np.trace(m)
+    if tr > 0:
+        s = np.sqrt(tr + 1.0) * 2
+        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
+        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
+        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
+        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
+        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
+    q = np.array([x, y, z, w])
+    return list(q / np.linalg.norm(q))
