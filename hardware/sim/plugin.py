@@ -6,7 +6,9 @@ from autobiopsy import hookimpl
 from autobiopsy.components import ComponentSpec
 from autobiopsy.context import BuildContext
 from autobiopsy.hardware.sim.arm import SimArmConfig, make_arm
+from autobiopsy.hardware.sim.camera import SimCameraConfig, make_camera
 from autobiopsy.hardware.sim.needle import SimNeedleConfig, make_needle_driver
+from autobiopsy.hardware.sim.ultrasound import SimUltrasoundConfig, make_ultrasound
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 
 
@@ -26,4 +28,10 @@ def autobiopsy_components() -> list[ComponentSpec]:
         ComponentSpec(kind="needle_driver", name="pybullet", config=SimNeedleConfig,
                       factory=make_needle_driver,
                       summary="simulated 2-DOF needle guide (tilt, angle error, deflection)"),
+        ComponentSpec(kind="camera", name="pybullet", config=SimCameraConfig,
+                      factory=make_camera,
+                      summary="simulated RGB-D camera (D435i-like, PyBullet TinyRenderer)"),
+        ComponentSpec(kind="ultrasound", name="pybullet", config=SimUltrasoundConfig,
+                      factory=make_ultrasound,
+                      summary="simulated convex-probe B-mode (C5-2-like) of the phantom"),
     ]
