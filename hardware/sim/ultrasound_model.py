@@ -93,7 +93,15 @@ class BModeSettings(BaseModel):
         n_samples: samples per line over the probe's imaging depth.
         tissue_decimation: (lines, samples) step of the coarser grid on which tissue,
             attenuation and displacement are sampled (they vary slowly; speckle does not).
-        elevation_samples: tissue samples across the slice thickness (partial volume).
+        elevation_samples: tissue sample levels across the slice thickness (partial volume).
+        in_plane_supersampling: two tissue samples per level and coarse node, a quarter cell
+            either side (anti-aliased boundaries; doubles the tissue queries).
+        uniform_block: (lines, samples) of coarse nodes per block of the adaptive tissue
+            sampling: the tissue is first queried at the block corners only, and blocks whose
+            corners all agree (same label, echogenicity and attenuation at every elevation
+            level) are filled without further queries. Assumes no structure fits between
+            the corners of a block (≈ 4 × 10 mm at 10 cm depth by default; the foam targets
+            are ≥ 15 mm). (1, 1) or (0, 0): query every node.
         axial_psf_sd_m: axial PSF standard deviation (resolution 0.4–0.7 mm at 3.5 MHz).
         lateral_psf_sd_m: lateral PSF standard deviation at ``focus_depth_m``; constant in
             angle, so it grows with depth like a diverging beam.
@@ -120,7 +128,9 @@ class BModeSettings(BaseModel):
     n_lines: int = Field(default=128, ge=8, le=1024)
     n_samples: int = Field(default=512, ge=16, le=4096)
     tissue_decimation: tuple[int, int] = (2, 4)
-    elevation_samples: int = Field(default=3, ge=1, le=9)
+    elevation_samples: int = Field(default=2, ge=1, le=9)
+    in_plane_supersampling: bool = True
+    uniform_block: tuple[int, int] = (4, 4)
     axial_psf_sd_m: float = Field(default=0.00035, gt=0)
     lateral_psf_sd_m: float = Field(default=0.0010, gt=0)
     focus_depth_m: float = Field(default=0.050, ge=0)
@@ -207,6 +217,8 @@ class BModeSimulator:
             raise ConfigError([f"tissue_decimation {s.tissue_decimation} must divide "
                                f"(n_lines, n_samples) = ({s.n_lines}, {s.n_samples})"])
         self._rng = np.random.default_rng(np.random.SeedSequence([self.seed & 0xFFFFFFFF, 7]))
+        #: share of coarse nodes whose tissue was queried in the last render (adaptive).
+        self.last_query_fraction = 1.0
         self._build_grid()
         self._build_speckle()
         self._build_remap()
@@ -234,14 +246,33 @@ class BModeSimulator:
         n = s.elevation_samples
         t = p.elevation_thickness_m
         self.elevation_offsets_m = (np.arange(n) + 0.5) / n * t - t / 2.0 if n > 1 else np.zeros(1)
-        # Each elevational sample is also shifted by a fraction of a coarse cell along the
-        # line and across lines (a rotated-grid pattern): averaging them then anti-aliases
-        # tissue boundaries in the image plane too, at no extra cost.
-        frac = (np.arange(n) + 0.5) / n - 0.5
-        stack = np.stack([self._grid_points(li + frac[n - 1 - k] * dl, si + frac[k] * ds)
-                          for k in range(n)])
-        stack[:, :, 1] = self.elevation_offsets_m[:, None]
-        # (n·Nc, 1, 3) float64, elevation-major, and (Nc, 1, 3) in the image plane (the
+        # In-plane supersampling: at every elevation level, two samples a quarter of a coarse
+        # cell either side of the node (diagonals alternating between levels, a rotated-grid
+        # pattern). Averaging them anti-aliases tissue boundaries in the image plane, and the
+        # pair being symmetric at each level keeps an out-of-plane target unbiased in-plane.
+        subs: list[np.ndarray] = []
+        for k in range(n):
+            for sign in ((1.0, -1.0) if s.in_plane_supersampling else (0.0,)):
+                diag = 1.0 if k % 2 == 0 else -1.0
+                pts = self._grid_points(li + sign * 0.25 * dl, si + sign * diag * 0.25 * ds)
+                pts[:, 1] = self.elevation_offsets_m[k]
+                subs.append(pts)
+        self._n_sub = len(subs)
+        stack = np.stack(subs)
+        bl, bs = s.uniform_block
+        self._adaptive = bl * bs > 1
+        if self._adaptive:
+            Lc, Sc = L // dl, S // ds
+            nI, nJ = -(-Lc // bl), -(-Sc // bs)
+            ci = (np.arange(nI + 1) * bl - 0.5 + 0.5) * dl - 0.5  # block edges, fine index
+            cj = (np.arange(nJ + 1) * bs - 0.5 + 0.5) * ds - 0.5
+            corners = self._grid_points(ci, cj)
+            cstack = np.repeat(corners[None], n, axis=0)
+            cstack[:, :, 1] = self.elevation_offsets_m[:, None]
+            self._corner_shape = (nI + 1, nJ + 1)
+            self._corner_u = np.ascontiguousarray(cstack.reshape(-1, 1, 3))
+            self._corner_centre_u = np.ascontiguousarray(corners.reshape(-1, 1, 3))
+        # (n_sub·Nc, 1, 3) float64, sub-sample-major, and (Nc, 1, 3) in the image plane (the
         # layout cv2.transform wants: a transposed numpy matmul is ~50x slower).
         self._coarse_u = np.ascontiguousarray(stack.reshape(-1, 1, 3))
         self._coarse_centre_u = np.ascontiguousarray(coarse.reshape(-1, 1, 3))
@@ -345,7 +376,7 @@ class BModeSimulator:
         u_c: np.ndarray | None = None
         if displacement_fn is not None:
             u_c = np.asarray(displacement_fn(centre_b), dtype=np.float64).reshape(-1, 3)
-        power_c, att_c, air_c = self._sample_tissue(tissue_fn, M, u_c)
+        power_c, att_c, air_c = self._sample_tissue(tissue_fn, M, u_c, displacement_fn)
         if self.noise.echo_clutter > 0 and s.clutter_probability > 0:
             ref = centre_b if u_c is None else centre_b - u_c
             power_c *= self._clutter(ref).reshape(power_c.shape)
@@ -397,29 +428,71 @@ class BModeSimulator:
         return self._log_and_convert(power)
 
     def _sample_tissue(
-        self, tissue_fn: TissueFn, M: np.ndarray, u_c: np.ndarray | None
+        self, tissue_fn: TissueFn, M: np.ndarray, u_c: np.ndarray | None,
+        displacement_fn: DisplacementFn | None = None,
     ) -> tuple[F32, F32, NDArray[np.bool_]]:
         """Mean echo power, mean attenuation (dB/cm/MHz) and air mask on the coarse grid,
-        averaged over the elevational samples (partial volume)."""
+        averaged over the sub-samples across the slice (partial volume) and in the plane."""
         s = self.settings
         Lc, Sc = self._coarse_shape
-        n_el = s.elevation_samples
-        pts = cv2.transform(self._coarse_u, M).reshape(n_el, Lc * Sc, 3)
-        if u_c is not None:
-            pts -= u_c[None]
-        tissue = tissue_fn(pts.reshape(-1, 3))
-        label = np.asarray(tissue.label).reshape(n_el, Lc, Sc)
-        echo = np.asarray(tissue.echogenicity, dtype=np.float32).reshape(n_el, Lc, Sc)
-        atten = np.asarray(tissue.attenuation_db_cm_mhz, dtype=np.float32).reshape(n_el, Lc, Sc)
+        n_sub = self._n_sub
+        all_pts = self._coarse_u.reshape(n_sub, Lc * Sc, 3)
+        flat: list[np.ndarray] = [np.empty((n_sub, Lc * Sc), np.int16),
+                                  np.empty((n_sub, Lc * Sc), np.float32),
+                                  np.empty((n_sub, Lc * Sc), np.float32)]
+        query = np.ones(Lc * Sc, bool)
+        if self._adaptive:
+            uniform, values = self._uniform_blocks(tissue_fn, M, displacement_fn)
+            bl, bs = s.uniform_block
+            expand = np.repeat(np.repeat(uniform, bl, axis=0), bs, axis=1)[:Lc, :Sc].ravel()
+            query = ~expand
+            for out, v in zip(flat, values, strict=True):
+                full = np.repeat(np.repeat(v, bl, axis=0), bs, axis=1)[:Lc, :Sc].ravel()
+                out[:, expand] = full[expand]
+        self.last_query_fraction = float(query.mean())
+        idx = np.flatnonzero(query)
+        if len(idx):
+            sub = np.ascontiguousarray(all_pts[:, idx]).reshape(-1, 1, 3)
+            pts = cv2.transform(sub, M).reshape(n_sub, len(idx), 3)
+            if u_c is not None:
+                pts -= u_c[idx][None]
+            tissue = tissue_fn(pts.reshape(-1, 3))
+            for out, got in zip(flat, (tissue.label, tissue.echogenicity,
+                                       tissue.attenuation_db_cm_mhz), strict=True):
+                out[:, idx] = np.asarray(got).reshape(n_sub, -1)
+        label, echo, atten = (a.reshape(n_sub, Lc, Sc) for a in flat)
         solid = label != 0
         if s.target_echogenicity is not None:
             echo = np.where(label >= 10, np.float32(s.target_echogenicity), echo)
         echo = echo * solid
-        power = np.einsum("kij,kij->ij", echo, echo, dtype=np.float32) / np.float32(n_el)
+        power = np.einsum("kij,kij->ij", echo, echo, dtype=np.float32) / np.float32(n_sub)
         att = np.einsum("kij,kij->ij", atten, solid.astype(np.float32),
-                        dtype=np.float32) / np.float32(n_el)
-        air = np.count_nonzero(solid, axis=0) * 2 < n_el
+                        dtype=np.float32) / np.float32(n_sub)
+        air = np.count_nonzero(solid, axis=0) * 2 < n_sub
         return power, att, air
+
+    def _uniform_blocks(
+        self, tissue_fn: TissueFn, M: np.ndarray, displacement_fn: DisplacementFn | None
+    ) -> tuple[NDArray[np.bool_], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Query the tissue at the block corners: which blocks have identical tissue at all
+        their corners and elevation levels, and the (label, echo, attenuation) per block."""
+        n_el = self.settings.elevation_samples
+        cI, cJ = self._corner_shape
+        pts: np.ndarray = cv2.transform(self._corner_u, M).reshape(n_el, cI * cJ, 3)
+        if displacement_fn is not None:
+            centre = cv2.transform(self._corner_centre_u, M).reshape(-1, 3)
+            u = np.asarray(displacement_fn(centre), dtype=np.float64).reshape(1, -1, 3)
+            pts = pts - u
+        t = tissue_fn(pts.reshape(-1, 3))
+        uniform = np.ones((cI - 1, cJ - 1), bool)
+        values = []
+        for arr in (t.label, t.echogenicity, t.attenuation_db_cm_mhz):
+            a = np.asarray(arr).reshape(n_el, cI, cJ)
+            ref = a[0, :-1, :-1]
+            for c in (a[:, :-1, :-1], a[:, :-1, 1:], a[:, 1:, :-1], a[:, 1:, 1:]):
+                uniform &= np.all(c == ref[None], axis=0)
+            values.append(ref)
+        return uniform, (values[0], values[1], values[2])
 
     def _gain(self, att_c: F32, air_c: NDArray[np.bool_], footprint: bool) -> F32:
         """Amplitude gain (Lc, Sc): TGC minus round-trip attenuation accumulated along each

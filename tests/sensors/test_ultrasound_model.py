@@ -217,3 +217,24 @@ def test_sector_geometry(perfect_sim):
 def test_bad_decimation_is_a_config_error():
     with pytest.raises(ConfigError):
         BModeSimulator(settings=BModeSettings(n_lines=128, tissue_decimation=(3, 4)))
+
+
+def test_adaptive_tissue_sampling_matches_querying_every_node():
+    """Blocks whose corners agree are filled without queries; on the phantom (piecewise
+    constant tissue, targets larger than a block) the frame is the same as querying all."""
+    from autobiopsy.hardware.sim.phantom import Phantom
+
+    phantom = Phantom(seed=0)
+    lesion = phantom.lesions[0]
+    xy = lesion.center[None, :2]
+    n = phantom.skin_normal(xy)[0]
+    top = phantom.skin_height(xy)[0]
+    probe = tf.make(tf.look_rotation(-n), [lesion.center[0], lesion.center[1], top - 0.005])
+    adaptive = BModeSimulator(noise=perfect().ultrasound, seed=1)
+    full = BModeSimulator(noise=perfect().ultrasound, seed=1,
+                          settings=BModeSettings(uniform_block=(1, 1)))
+    a = adaptive.render(phantom.tissue, probe).astype(int)
+    b = full.render(phantom.tissue, probe).astype(int)
+    assert adaptive.last_query_fraction < 0.3 and full.last_query_fraction == 1.0
+    assert np.abs(a - b).max() <= 5
+    assert np.mean(np.abs(a - b) > 1) < 0.002
