@@ -52,10 +52,6 @@ def tool_offset(offset: Pose | ArrayLike | None) -> FloatArray | None:
     return arr
 
 
-def _skew(v: FloatArray) -> FloatArray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 @dataclass
 class DynamicsTerms:
     """Everything a torque controller needs at one state (see :meth:`RobotModel.update`).
@@ -150,6 +146,11 @@ class RobotModel:
         self.q_max = np.asarray(description.q_max, dtype=float)
         self.home_q = np.asarray(description.home_q, dtype=float)
         self._lower = np.tril_indices(self.n, -1)
+        self._tool_frames: dict[bytes, int] = {}
+        # Whether computeAllTerms fills the whole (symmetric) M or only its upper triangle.
+        q_test = np.linspace(-0.5, 0.5, self.n)
+        pin.computeAllTerms(model, self.data, q_test, np.zeros(self.n))
+        self._full_mass = bool(np.allclose(self.data.M, self.data.M.T, atol=1e-12))
 
     # --- ordering -----------------------------------------------------------------------
     def _to_model(self, q: ArrayLike) -> FloatArray:
@@ -177,41 +178,49 @@ class RobotModel:
         out[3:] = self._R_base_root @ J[3:]
         return out
 
+    # --- frames -------------------------------------------------------------------------
+    def frame_id(self, tool: Pose | ArrayLike | None = None) -> int:
+        """pinocchio frame id of the flange, or of the tool frame ``T_E_X`` (added to the
+        model as an operational frame on first use, so pinocchio computes its pose and
+        Jacobian directly)."""
+        if tool is None:
+            return self.flange_frame
+        off = tool_offset(tool)
+        assert off is not None
+        key = off.tobytes()
+        fid = self._tool_frames.get(key)
+        if fid is None:
+            flange = self.model.frames[self.flange_frame]
+            placement = flange.placement * pin.SE3(np.ascontiguousarray(off[:3, :3]),
+                                                   np.ascontiguousarray(off[:3, 3]))
+            fid = self.model.addFrame(pin.Frame(f"tool_{len(self._tool_frames)}",
+                                                flange.parentJoint, self.flange_frame,
+                                                placement, pin.FrameType.OP_FRAME))
+            self.data = self.model.createData()
+            self._tool_frames[key] = fid
+        return fid
+
     # --- kinematics ---------------------------------------------------------------------
     def fk(self, q: ArrayLike, tool: Pose | ArrayLike | None = None) -> FloatArray:
         """Pose (4, 4) in B of the flange, or of the tool frame ``T_E_X`` when given."""
-        qm = self._to_model(q)
-        pin.forwardKinematics(self.model, self.data, qm)
-        T = self._to_base(pin.updateFramePlacement(self.model, self.data,
-                                                   self.flange_frame).homogeneous)
-        off = tool_offset(tool)
-        return T if off is None else T @ off
+        fid = self.frame_id(tool)
+        pin.forwardKinematics(self.model, self.data, self._to_model(q))
+        return self._to_base(pin.updateFramePlacement(self.model, self.data, fid).homogeneous)
 
     def jacobian(self, q: ArrayLike, tool: Pose | ArrayLike | None = None) -> FloatArray:
         """(6, n) Jacobian of the flange origin (or of the tool frame origin), linear rows then
         angular, LOCAL_WORLD_ALIGNED, base-frame axes."""
-        qm = self._to_model(q)
-        J = pin.computeFrameJacobian(self.model, self.data, qm, self.flange_frame, _LWA)
-        J = self._from_model_cols(self._jac_to_base(J))
-        off = tool_offset(tool)
-        if off is None:
-            return J
-        # computeFrameJacobian ran forward kinematics: the flange rotation is current.
-        T = self._to_base(pin.updateFramePlacement(self.model, self.data,
-                                                   self.flange_frame).homogeneous)
-        return self._shift_jacobian(J, T[:3, :3] @ off[:3, 3])
+        fid = self.frame_id(tool)
+        J = pin.computeFrameJacobian(self.model, self.data, self._to_model(q), fid, _LWA)
+        return self._from_model_cols(self._jac_to_base(J))
 
-    @staticmethod
-    def _shift_jacobian(J: FloatArray, r_b: FloatArray) -> FloatArray:
-        """Jacobian of a point rigidly attached at ``r_b`` (B axes) from the frame origin:
-        v_p = v_o + ω × r = v_o − [r]× ω."""
-        out = J.copy()
-        out[:3] -= _skew(r_b) @ J[3:]
-        return out
+    def _current_pose(self, fid: int) -> FloatArray:
+        """Pose of frame ``fid`` from the last kinematics pass (after :meth:`jacobian`)."""
+        return self._to_base(self.data.oMf[fid].homogeneous)
 
     # --- dynamics -----------------------------------------------------------------------
     def _symmetric(self, M_upper: FloatArray) -> FloatArray:
-        # pinocchio's CRBA fills the upper triangle only.
+        # pinocchio's CRBA may fill the upper triangle only.
         M = np.array(M_upper)
         M[self._lower] = M.T[self._lower]
         return M
@@ -234,22 +243,17 @@ class RobotModel:
     def update(self, q: ArrayLike, dq: ArrayLike,
                tool: Pose | ArrayLike | None = None) -> DynamicsTerms:
         """Pose, Jacobian (at the tool frame if given), M(q) and c + g in one pass."""
-        qm = self._to_model(q)
-        vm = self._to_model(dq)
-        pin.computeAllTerms(self.model, self.data, qm, vm)
-        T = self._to_base(pin.updateFramePlacement(self.model, self.data,
-                                                   self.flange_frame).homogeneous)
-        J = self._from_model_cols(self._jac_to_base(
-            pin.getFrameJacobian(self.model, self.data, self.flange_frame, _LWA)))
-        M = self._symmetric(self.data.M)
-        nle = self.data.nle.copy()
+        fid = self.frame_id(tool)
+        md, dd = self.model, self.data
+        pin.computeAllTerms(md, dd, self._to_model(q), self._to_model(dq))
+        T = self._to_base(pin.updateFramePlacement(md, dd, fid).homogeneous)
+        J = self._jac_to_base(pin.getFrameJacobian(md, dd, fid, _LWA))
+        M = dd.M.copy() if self._full_mass else self._symmetric(dd.M)
+        nle = dd.nle.copy()
         if self._perm is not None:
+            J = J[:, self._perm]
             M = M[np.ix_(self._perm, self._perm)]
             nle = nle[self._perm]
-        off = tool_offset(tool)
-        if off is not None:
-            J = self._shift_jacobian(J, T[:3, :3] @ off[:3, 3])
-            T = T @ off
         return DynamicsTerms(pose=T, jacobian=J, mass=M, nle=nle)
 
     # --- inverse kinematics -------------------------------------------------------------
@@ -307,12 +311,10 @@ class RobotModel:
         rest = q.copy()
         eye = np.eye(self.n)
         err_norm = np.inf
+        fid = self.frame_id(off)
         for _ in range(opt.max_iterations):
             J = self.jacobian(q, off)
-            T = self._to_base(self.data.oMf[self.flange_frame].homogeneous)
-            if off is not None:
-                T = T @ off
-            e = self.pose_error(T, T_d)
+            e = self.pose_error(self._current_pose(fid), T_d)
             ep = float(np.linalg.norm(e[:3]))
             er = float(np.linalg.norm(e[3:]))
             err_norm = ep + er
@@ -339,12 +341,10 @@ class RobotModel:
         off = tool_offset(tool)
         T_d = np.asarray(target, dtype=float)
         qc = np.asarray(q, dtype=float).copy()
+        fid = self.frame_id(off)
         for _ in range(iterations):
             J = self.jacobian(qc, off)
-            T = self._to_base(self.data.oMf[self.flange_frame].homogeneous)
-            if off is not None:
-                T = T @ off
-            e = self.pose_error(T, T_d)
+            e = self.pose_error(self._current_pose(fid), T_d)
             JJt = J @ J.T
             JJt[np.diag_indices(6)] += damping**2
             qc = np.clip(qc + J.T @ np.linalg.solve(JJt, e), self.q_min, self.q_max)

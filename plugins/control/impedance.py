@@ -40,7 +40,7 @@ from pydantic import Field
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, ArmState, Capability, ImpedanceSettings
 from autobiopsy.errors import ControlError
-from autobiopsy.kinematics import IkOptions
+from autobiopsy.kinematics import IkOptions, RobotModel
 from autobiopsy.model import MotionResult, Pose
 from autobiopsy.plugins.control.motion import KinematicController, MotionConfig, shifted
 from autobiopsy.plugins.control.safety import ForceWatchdog
@@ -101,7 +101,7 @@ class ImpedanceController(KinematicController):
         self._D = np.array([d_t] * 3 + [d_r] * 3)
         self._kn = c.stiffness_null
         self._dn = 2.0 * math.sqrt(c.stiffness_null)
-        self._eye = np.eye(7)
+        self._reg6 = 1e-4 * np.eye(6)  # regularises J Jᵀ near singularities
         self._ik = IkOptions(limit_margin_rad=c.ik_limit_margin_rad)
         # Motion state carried from one move to the next (a sweep is a chain of moves).
         self._base_q: FloatArray | None = None  # joints of the unshifted set-point
@@ -222,31 +222,30 @@ class ImpedanceController(KinematicController):
                off: FloatArray) -> FloatArray:
         """Joint torques (N·m, gravity and Coriolis included) of the impedance law for the
         probe set-point ``T_sp`` and null-space posture ``q_null``."""
-        robot = self.robot(arm)
-        q = state.q
-        dq = state.dq
+        return self._torque(self.robot(arm), state.q, state.dq, T_sp, q_null, off,
+                            arm.control_period_s, arm.description.tau_max)
+
+    def _torque(self, robot: RobotModel, q: FloatArray, dq: FloatArray, T_sp: FloatArray,
+                q_null: FloatArray, off: FloatArray, dt: float,
+                tau_max: FloatArray) -> FloatArray:
         terms = robot.update(q, dq, off)
         J = terms.jacobian
+        M = terms.mass
         e = robot.pose_error(terms.pose, T_sp)
         D = self._D
         # Explicit 1 kHz integration diverges when a joint's share of the Cartesian damping
         # exceeds its inertia (b_j·dt ≳ M_jj; the iiwa's wrist is light): cap the damping.
-        b = (J * J).T @ D
-        worst = float(np.max(b * arm.control_period_s / np.diag(terms.mass)))
+        worst = float(np.max(((J * J).T @ D) * dt / M.diagonal()))
         if worst > _DAMPING_BOUND:
             D = D * (_DAMPING_BOUND / worst)
-        wrench = self._K * e - D * (J @ dq)
-        tau = J.T @ wrench
+        tau = J.T @ (self._K * e - D * (J @ dq))
         if self._kn > 0:
-            JJt = J @ J.T
-            JJt[np.diag_indices(6)] += 1e-4
-            if self._eye.shape[0] != len(q):
-                self._eye = np.eye(len(q))
-            null = self._eye - J.T @ np.linalg.solve(JJt, J)
-            tau += null @ (terms.mass @ (self._kn * (q_null - q) - self._dn * dq))
+            # (I − Jᵀ (J Jᵀ)⁻¹ J) · M (k_n (q_n − q) − d_n q̇), without forming the projector.
+            y = M @ (self._kn * (q_null - q) - self._dn * dq)
+            JJt = J @ J.T + self._reg6
+            tau += y - J.T @ np.linalg.solve(JJt, J @ y)
         tau += terms.nle
-        limit = arm.description.tau_max
-        return np.clip(tau, -limit, limit)
+        return np.minimum(np.maximum(tau, -tau_max), tau_max)
 
     def update_offset(self, force_n: float, dt: float, force_sensing: bool) -> float:
         """Advance the force loop by one period: the set-point shift along the probe axis (m)
@@ -277,6 +276,7 @@ class _Loop:
         self.dt = arm.control_period_s
         self.robot = ctl.robot(arm)
         self.force_sensing = arm.has(Capability.FORCE_SENSING)
+        self.tau_max = np.asarray(arm.description.tau_max, dtype=float)
         self.force = wd.last_force_n
 
     def step(self, q_base: FloatArray, contact: bool) -> None:
@@ -290,7 +290,8 @@ class _Loop:
             q_cmd = self.robot.ik_step(T_sp, q_base, self.off, iterations=1)
             self.state = self.arm.servo_impedance_setpoint(q_cmd)
         else:
-            tau = self.ctl.torque(self.arm, self.state, T_sp, q_base, self.off)
+            tau = self.ctl._torque(self.robot, self.state.q, self.state.dq, T_sp, q_base,
+                                   self.off, self.dt, self.tau_max)
             self.state = self.arm.servo_joint_torques(tau)
         self.force = self.wd.check(self.state, self.ctl.probe_axis(self.state, self.off))
 
