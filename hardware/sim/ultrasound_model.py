@@ -111,7 +111,8 @@ class BModeSettings(BaseModel):
             agar block, 0.2, and the mannequin tissue, 0.5).
         dynamic_range_db: log-compression range mapped to 0–255.
         tissue_level_db: mean power of unit-echogenicity tissue relative to white, dB.
-        gel_depth_m: on coupled lines, air this close to the face counts as coupling gel.
+        gel_depth_m: on coupled lines, air this close to the face counts as coupling gel
+            (half of it without a contact model; with one, beyond the face's recess).
         target_echogenicity: if set, replaces the echogenicity of lesion labels (≥ 10):
             above 1 hyperechoic (foam), below 1 hypoechoic. None: the tissue function's value.
         needle_echogenicity: amplitude of the needle's specular echo (relative to tissue 1).
@@ -276,6 +277,9 @@ class BModeSimulator:
         # layout cv2.transform wants: a transposed numpy matmul is ~50x slower).
         self._coarse_u = np.ascontiguousarray(stack.reshape(-1, 1, 3))
         self._coarse_centre_u = np.ascontiguousarray(coarse.reshape(-1, 1, 3))
+        # Distance along each (coarse) line from the convex face to the plane z_U = 0.
+        th_c = self.line_angles[0] + li * self.d_theta
+        self._recess_c = R * (1.0 - np.cos(th_c)) / np.cos(th_c)
         self._coarse_depth = np.repeat(
             (si * self.d_r)[None, :], L // dl, axis=0).astype(np.float32)
         # TGC (dB, round trip) per fine sample, applied on the coarse grid.
@@ -511,7 +515,11 @@ class BModeSimulator:
         open_ = 1 - np.maximum.accumulate(air_c.view(np.uint8) & seen, axis=1)
         first = np.argmax(seen, axis=1)
         first_depth = np.where(seen[:, -1] > 0, self._coarse_depth[0, first], np.inf)
-        gel_limit = s.gel_depth_m if footprint else 0.5 * s.gel_depth_m
+        # Without a contact model the face geometry decides: tissue must start at the face.
+        # With one, its footprint says which face positions touch; the contact model's face
+        # is flat, so on those lines the convex face's recess (up to the plane of the face
+        # centre) counts as filled by conforming tissue and gel, anechoic but coupled.
+        gel_limit = (self._recess_c + s.gel_depth_m) if footprint else 0.5 * s.gel_depth_m
         coupled = (first_depth <= gel_limit).astype(np.float32)
         gain *= open_
         gain *= coupled[:, None]
