@@ -273,5 +273,8 @@ class SimArmGui(SimArm):
 
 def make_arm(config: SimArmConfig, context: BuildContext) -> SimArm:
     """Factory of ``arm: pybullet`` (needs ``context.world``)."""
-    world = world_from_context(context, "arm.pybullet")
-    return SimArmGui(config, context) if world.config.gui else SimArm(config, context)
+    if context.world is None:
+        world_from_context(context, "arm.pybullet")  # raises the ConfigError
+    world = context.world
+    gui = isinstance(world, SimWorld) and world.config.gui
+    return SimArmGui(config, context) if gui else SimArm(config, context)

@@ -110,15 +110,6 @@ class ContactState:
         return float(self.force_b @ self.normal_b)
 
 
-def _cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise cross product of (N, 3) arrays (cheaper than ``np.cross`` for small N)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
-
-
 def _empty_state() -> ContactState:
     return ContactState(force_b=np.zeros(3), measured_force_b=np.zeros(3), in_contact=False,
                         indentation_m=-np.inf, mean_indentation_m=0.0, point_b=np.zeros(3),
@@ -152,6 +143,9 @@ class TissueContact:
         S, E = np.meshgrid(s, e, indexing="xy")
         self._samples_u = np.column_stack([S.ravel(), E.ravel(), np.zeros(S.size)])
         self._n = len(self._samples_u)
+        self._samples_c = np.vstack([self._samples_u, np.zeros(3)])  # + the face centre
+        self._noise_buf = np.zeros((0, 3))
+        self._noise_i = 0
         self._k_i = cfg.stiffness_n_per_m / self._n
         self._d_i = cfg.damping_n_s_per_m / self._n
         self.state: ContactState = _empty_state()
@@ -170,13 +164,14 @@ class TissueContact:
         del dt  # the penalty is memoryless; dt kept for models with state
         T = np.asarray(T_B_U_true, dtype=float)
         R, t = T[:3, :3], T[:3, 3]
-        offsets = self._samples_u @ R.T
+        # the face samples and, last, the face centre (offset 0) in one skin query
+        offsets = self._samples_c @ R.T
         pts = offsets + t
-        # the face samples and, last, the face centre in one skin query
-        delta_all, normals_all = self._indentation(np.vstack([pts, t]))
-        delta, normals = delta_all[:-1], normals_all[:-1]
-        centre_delta, centre_normal = float(delta_all[-1]), normals_all[-1]
-        v = np.asarray(velocity_b, dtype=float)
+        h, normals = self.phantom.skin_height_and_normal(pts[:, :2])
+        delta = (h - pts[:, 2]) * normals[:, 2]
+        centre_delta = float(delta[-1])
+        centre_normal = normals[-1]
+        delta = delta[:-1]
         touching = delta > 0.0
         if not touching.any():
             self.state = ContactState(
@@ -184,32 +179,48 @@ class TissueContact:
                 indentation_m=centre_delta, mean_indentation_m=0.0, point_b=t.copy(),
                 normal_b=centre_normal, contact_fraction=0.0, probe_pose_b=T)
             return self.state
-        vn = normals @ v
+        normals = normals[:-1]
+        v = np.asarray(velocity_b, dtype=float)
         if angular_velocity_b is not None:
-            w = np.asarray(angular_velocity_b, dtype=float)
-            # (w x r)·n = w·(r x n)
-            vn = vn + _cross_rows(offsets, normals) @ w
-        f = np.where(touching, np.maximum(0.0, self._k_i * delta - self._d_i * vn), 0.0)
+            wx, wy, wz = (float(c) for c in np.asarray(angular_velocity_b, dtype=float))
+            # sample velocities v + ω × r, as one product with the skew matrix of ω
+            skew_t = np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]])
+            vn = np.einsum("ij,ij->i", offsets[:-1] @ skew_t + v, normals)
+        else:
+            vn = normals @ v
+        f = np.maximum(self._k_i * delta - self._d_i * vn, 0.0)
+        f[~touching] = 0.0
         force = f @ normals
         total = float(f.sum())
-        point = f @ pts / total if total > 0 else pts[touching].mean(axis=0)
+        point = f @ pts[:-1] / total if total > 0 else pts[:-1][touching].mean(axis=0)
         mu = self.config.friction_coefficient
         if mu > 0 and total > 0:
-            n_avg = force / np.linalg.norm(force)
-            v_t = v - (v @ n_avg) * n_avg
-            speed = np.sqrt(v_t @ v_t + self.config.friction_velocity_m_s**2)
-            force = force - mu * np.linalg.norm(force) * v_t / speed
-        mean_delta = float(np.maximum(delta, 0.0).sum() / self._n)
+            fx, fy, fz = (float(c) for c in force)
+            fn = (fx * fx + fy * fy + fz * fz) ** 0.5
+            vx, vy, vz = (float(c) for c in v)
+            vdot = (vx * fx + vy * fy + vz * fz) / fn
+            tx, ty, tz = vx - vdot * fx / fn, vy - vdot * fy / fn, vz - vdot * fz / fn
+            scale = mu * fn / (tx * tx + ty * ty + tz * tz
+                               + self.config.friction_velocity_m_s**2) ** 0.5
+            force = np.array([fx - scale * tx, fy - scale * ty, fz - scale * tz])
+        n_touch = int(np.count_nonzero(touching))
+        mean_delta = float(delta[touching].sum()) / self._n
         self.state = ContactState(
             force_b=force, measured_force_b=force + self._noise(), in_contact=True,
             indentation_m=centre_delta, mean_indentation_m=mean_delta,
             point_b=point, normal_b=centre_normal,
-            contact_fraction=float(touching.mean()), probe_pose_b=T)
+            contact_fraction=n_touch / self._n, probe_pose_b=T)
         return self.state
 
     def _noise(self) -> FloatArray:
         sd = self.errors.force_noise_sd_n
-        return self._rng.normal(0.0, sd, 3) if sd > 0 else np.zeros(3)
+        if sd <= 0:
+            return np.zeros(3)
+        if self._noise_i >= len(self._noise_buf):  # draw in blocks: one call per 256 steps
+            self._noise_buf = self._rng.normal(0.0, sd, (256, 3))
+            self._noise_i = 0
+        self._noise_i += 1
+        return self._noise_buf[self._noise_i - 1]
 
     # --- queries on the current state ----------------------------------------------------
     def footprint_contact(self, lateral_u: ArrayLike) -> NDArray[np.bool_]:

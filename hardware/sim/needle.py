@@ -139,5 +139,6 @@ class SimNeedleDriver(NeedleDriver):
 
 def make_needle_driver(config: SimNeedleConfig, context: BuildContext) -> SimNeedleDriver:
     """Factory of ``needle_driver: pybullet`` (needs ``context.world``)."""
-    world_from_context(context, "needle_driver.pybullet")
+    if context.world is None:
+        world_from_context(context, "needle_driver.pybullet")  # raises the ConfigError
     return SimNeedleDriver(config, context)

@@ -189,6 +189,7 @@ class SimWorld(World):
             joints[info[1].decode()] = j
             links[info[12].decode()] = j
         self.arm_joints = [joints[n] for n in robot_urdf.ARM_JOINTS]
+        self._servo_vmax = [float(v) for v in 0.95 * robot_urdf.DQ_MAX]
         self.guide_joint = joints[robot_urdf.GUIDE_JOINT]
         self.insertion_joint = joints[robot_urdf.INSERTION_JOINT]
         self.flange_link = links[robot_urdf.FLANGE_LINK]
@@ -259,14 +260,17 @@ class SimWorld(World):
         return q, dq, tau
 
     def command_positions(self, q: FloatArray, max_torque: FloatArray | None = None) -> None:
-        """Drive the arm's joints towards ``q`` (rad) with PyBullet's position servo."""
-        n = len(self.arm_joints)
-        forces = (robot_urdf.TAU_MAX if max_torque is None else max_torque).tolist()
-        p.setJointMotorControlArray(
-            self.robot_id, self.arm_joints, p.POSITION_CONTROL, targetPositions=list(q),
-            targetVelocities=[0.0] * n, positionGains=[self.config.position_gain] * n,
-            velocityGains=[self.config.velocity_gain] * n, forces=forces,
-            physicsClientId=self.client)
+        """Drive the arm's joints towards ``q`` (rad) with PyBullet's position servo, its
+        torque limited to ``max_torque`` (default the iiwa 7 limits) and its speed to 95 % of
+        the iiwa 7 velocity limits (the drives' own limit)."""
+        forces = robot_urdf.TAU_MAX if max_torque is None else max_torque
+        kp, kd = self.config.position_gain, self.config.velocity_gain
+        for j, target, force, vmax in zip(self.arm_joints, q, forces, self._servo_vmax,
+                                          strict=True):
+            p.setJointMotorControl2(self.robot_id, j, p.POSITION_CONTROL,
+                                    targetPosition=float(target), targetVelocity=0.0,
+                                    positionGain=kp, velocityGain=kd, force=float(force),
+                                    maxVelocity=vmax, physicsClientId=self.client)
         self.arm_mode = "position"
 
     def release_arm(self) -> None:

@@ -195,3 +195,23 @@ def test_closed_world_refuses_steps(world: SimWorld) -> None:
     world.close()
     with pytest.raises(ConfigError):
         world.step()
+
+
+def test_robot_base_placement_keeps_everything_in_b() -> None:
+    w = SimWorld(WorldConfig(errors="perfect", base_position_m=(0.1, -0.2, 0.05),
+                             base_yaw_rad=0.4), seed=0)
+    try:
+        model = RobotModel(w.description)
+        q = w.description.home_q
+        assert np.allclose(model.fk(q, w.tool.T_E_U), w.probe_pose_true(), atol=1e-6)
+        st = p.getLinkState(w.robot_id, w.probe_link, computeForwardKinematics=True,
+                            physicsClientId=w.client)
+        T_W_U = tf.make(np.array(p.getMatrixFromQuaternion(st[5])).reshape(3, 3), st[4])
+        assert np.allclose(w.T_W_B @ w.probe_pose_true(), T_W_U, atol=1e-6)
+        # the probe still meets the phantom where B says it is
+        _press(w, model, (0.50, 0.08), 0.004)
+        assert w.contact_state().in_contact
+        w.step(5)
+        assert w.contact_state().force_b[2] > 2.0
+    finally:
+        w.close()
