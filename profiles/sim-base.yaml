@@ -1,0 +1,36 @@
+# Shared settings of the simulated profiles: the PyBullet rig with the default (seeded,
+# documented) error model, ATIR registration, multi-sweep scan, CHT+CIR detection, DBSCAN,
+# the INGS needle planner and ground-truth evaluation. The controller is chosen by the
+# profiles that extend this one.
+description: simulated rig, paper workflow
+seed: 7
+world:
+  plugin: pybullet
+  params:
+    errors: default          # 'perfect' zeroes every error source (see docs/simulation.md)
+devices:
+  arm: {plugin: pybullet}
+  camera: {plugin: pybullet}
+  ultrasound: {plugin: pybullet}
+  needle_driver: {plugin: pybullet}
+stages:
+  keypoints: {plugin: color-markers}
+  registration: {plugin: atir}
+  planner: {plugin: multi-sweep}
+  detector: {plugin: cht-cir}
+  clusterer: {plugin: dbscan}
+  needle_planner: {plugin: ings}
+  evaluator: {plugin: ground-truth}
+workflow:
+  organ: liver
+  camera_view:
+    position_m: [0.55, 0.0, 0.75]
+    look_at_m: [0.55, 0.0, 0.15]
+    right_m: [0.0, -1.0, 0.0]
+  save_frames: detections
+  volume_voxel_mm: 1.0
+safety:
+  force_limit_n: 12.0        # the paper's threshold
+  workspace:                 # probe positions outside this box are skipped (base frame, m)
+    lower: [0.30, -0.30, 0.05]
+    upper: [0.85, 0.35, 0.90]

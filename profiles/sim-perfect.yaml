@@ -1,0 +1,7 @@
+# Every simulated error source set to zero: the pipeline must then be nearly exact, which
+# checks the geometry end to end.
+extends: sim-impedance.yaml
+name: sim-perfect
+world:
+  params:
+    errors: perfect
