@@ -145,8 +145,8 @@ class PhantomConfig(_Config):
     abdomen_height_m: float = Field(default=0.185, gt=0.05, lt=0.4)
     chest_rise_m: float = 0.018
     belly_rise_m: float = 0.008
-    bump_count: int = Field(default=14, ge=0, le=200)
-    bump_amplitude_m: float = Field(default=0.004, ge=0, le=0.03)
+    bump_count: int = Field(default=20, ge=0, le=200)
+    bump_amplitude_m: float = Field(default=0.005, ge=0, le=0.03)
     bump_width_m: float = Field(default=0.025, gt=0.002, le=0.2)
     navel_depth_m: float = Field(default=0.003, ge=0, le=0.02)
     landmarks_m: dict[str, tuple[float, float]] = Field(default_factory=lambda: {

@@ -51,7 +51,7 @@ def test_markers_sit_on_the_skin_near_their_landmarks(phantom: Phantom) -> None:
     assert set(phantom.markers) == {"left_chest", "right_chest", "navel"}
     for name, m in phantom.markers.items():
         skin = phantom.skin_height(m[None, :2])[0]
-        assert 0.0 <= m[2] - skin < 0.004  # the disc rests on the skin (bridging the navel)
+        assert -1e-9 <= m[2] - skin < 0.004  # the disc rests on the skin (bridging the navel)
         off = np.linalg.norm(m[:2] - phantom.landmarks[name][:2])
         assert 0 < off < 0.02
         assert len(phantom.marker_colors[name]) == 3
