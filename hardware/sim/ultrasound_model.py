@@ -273,6 +273,10 @@ class BModeSimulator:
             self._corner_shape = (nI + 1, nJ + 1)
             self._corner_u = np.ascontiguousarray(cstack.reshape(-1, 1, 3))
             self._corner_centre_u = np.ascontiguousarray(corners.reshape(-1, 1, 3))
+            # block index (row-major over the (nI, nJ) blocks) of every coarse node
+            bi = np.arange(Lc) // bl
+            bj = np.arange(Sc) // bs
+            self._node_block = (bi[:, None] * nJ + bj[None, :]).ravel()
         # (n_sub·Nc, 1, 3) float64, sub-sample-major, and (Nc, 1, 3) in the image plane (the
         # layout cv2.transform wants: a transposed numpy matmul is ~50x slower).
         self._coarse_u = np.ascontiguousarray(stack.reshape(-1, 1, 3))
@@ -437,42 +441,47 @@ class BModeSimulator:
     ) -> tuple[F32, F32, NDArray[np.bool_]]:
         """Mean echo power, mean attenuation (dB/cm/MHz) and air mask on the coarse grid,
         averaged over the sub-samples across the slice (partial volume) and in the plane."""
-        s = self.settings
         Lc, Sc = self._coarse_shape
-        n_sub = self._n_sub
-        all_pts = self._coarse_u.reshape(n_sub, Lc * Sc, 3)
-        flat: list[np.ndarray] = [np.empty((n_sub, Lc * Sc), np.int16),
-                                  np.empty((n_sub, Lc * Sc), np.float32),
-                                  np.empty((n_sub, Lc * Sc), np.float32)]
-        query = np.ones(Lc * Sc, bool)
+        n = Lc * Sc
         if self._adaptive:
             uniform, values = self._uniform_blocks(tissue_fn, M, displacement_fn)
-            bl, bs = s.uniform_block
-            expand = np.repeat(np.repeat(uniform, bl, axis=0), bs, axis=1)[:Lc, :Sc].ravel()
-            query = ~expand
-            for out, v in zip(flat, values, strict=True):
-                full = np.repeat(np.repeat(v, bl, axis=0), bs, axis=1)[:Lc, :Sc].ravel()
-                out[:, expand] = full[expand]
-        self.last_query_fraction = float(query.mean())
-        idx = np.flatnonzero(query)
+            nb = self._node_block
+            power, att, air = self._combine(*(v.ravel()[nb][None] for v in values))
+            query = ~uniform.ravel()[nb]
+            idx = np.flatnonzero(query)
+        else:
+            power = np.empty((1, n), np.float32)
+            att = np.empty((1, n), np.float32)
+            air = np.empty((1, n), bool)
+            idx = np.arange(n)
+        self.last_query_fraction = len(idx) / n
         if len(idx):
-            sub = np.ascontiguousarray(all_pts[:, idx]).reshape(-1, 1, 3)
+            n_sub = self._n_sub
+            sub = self._coarse_u.reshape(n_sub, n, 3)[:, idx].reshape(-1, 1, 3)
             pts = cv2.transform(sub, M).reshape(n_sub, len(idx), 3)
             if u_c is not None:
                 pts -= u_c[idx][None]
-            tissue = tissue_fn(pts.reshape(-1, 3))
-            for out, got in zip(flat, (tissue.label, tissue.echogenicity,
-                                       tissue.attenuation_db_cm_mhz), strict=True):
-                out[:, idx] = np.asarray(got).reshape(n_sub, -1)
-        label, echo, atten = (a.reshape(n_sub, Lc, Sc) for a in flat)
+            t = tissue_fn(pts.reshape(-1, 3))
+            p_q, a_q, air_q = self._combine(*(np.asarray(v).reshape(n_sub, -1) for v in (
+                t.label, t.echogenicity, t.attenuation_db_cm_mhz)))
+            power[0, idx], att[0, idx], air[0, idx] = p_q[0], a_q[0], air_q[0]
+        return power.reshape(Lc, Sc), att.reshape(Lc, Sc), air.reshape(Lc, Sc)
+
+    def _combine(self, label: np.ndarray, echo: np.ndarray, atten: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(1, N) mean echo power, mean attenuation and air flag of (k, N) sub-samples."""
+        k = label.shape[0]
         solid = label != 0
-        if s.target_echogenicity is not None:
-            echo = np.where(label >= 10, np.float32(s.target_echogenicity), echo)
-        echo = echo * solid
-        power = np.einsum("kij,kij->ij", echo, echo, dtype=np.float32) / np.float32(n_sub)
-        att = np.einsum("kij,kij->ij", atten, solid.astype(np.float32),
-                        dtype=np.float32) / np.float32(n_sub)
-        air = np.count_nonzero(solid, axis=0) * 2 < n_sub
+        e = np.asarray(echo, dtype=np.float32)
+        if self.settings.target_echogenicity is not None:
+            e = np.where(label >= 10, np.float32(self.settings.target_echogenicity), e)
+        e = e * solid
+        a = np.asarray(atten, dtype=np.float32) * solid
+        if k == 1:
+            return e * e, a, ~solid
+        power = np.einsum("kn,kn->n", e, e, dtype=np.float32)[None] / np.float32(k)
+        att = a.mean(axis=0, dtype=np.float32)[None]
+        air = (np.count_nonzero(solid, axis=0) * 2 < k)[None]
         return power, att, air
 
     def _uniform_blocks(

@@ -238,3 +238,17 @@ def test_adaptive_tissue_sampling_matches_querying_every_node():
     assert adaptive.last_query_fraction < 0.3 and full.last_query_fraction == 1.0
     assert np.abs(a - b).max() <= 5
     assert np.mean(np.abs(a - b) > 1) < 0.002
+
+
+def test_targets_hyperechoic_by_default_and_hypoechoic_as_an_option():
+    probe = probe_down(0.5, 0.2, SKIN - 0.008)
+    center_u = np.array([0.0, 0.0, 0.045])
+    tissue = SlabTissue(SKIN, [Sphere(tf.apply(probe, center_u), 0.007, echogenicity=2.5)])
+    x, y = probe_to_pixels(center_u)[0].round().astype(int)
+
+    def contrast(settings: BModeSettings) -> float:
+        img = BModeSimulator(noise=perfect().ultrasound, settings=settings).render(tissue, probe)
+        return float(img[y - 5:y + 6, x - 5:x + 6].mean() - img[y - 5:y + 6, x + 60:x + 71].mean())
+
+    assert contrast(BModeSettings()) > 20
+    assert contrast(BModeSettings(target_echogenicity=0.3)) < -20
