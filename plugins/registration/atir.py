@@ -7,9 +7,13 @@
    closed form (rotation, translation and isotropic scale; ``scale: none`` fixes s = 1).
 2. **ICP refinement.** The patient cloud (cropped to the keypoint-mapped atlas skin's bounding
    box plus ``crop_margin_m``, voxel-downsampled to ``voxel_size_m``) is aligned to points
-   sampled over the atlas skin mesh (with the mesh normals) by Open3D point-to-plane ICP,
-   coarse to fine over ``max_correspondence_m``. The scale stays the keypoint scale, or with
-   ``scale: icp`` is refined by a final point-to-point stage with scaling.
+   sampled over the atlas skin mesh (with the mesh normals) by point-to-plane ICP, coarse to
+   fine over ``max_correspondence_m``. ``solver: anchored`` (default) keeps the landmark pairs
+   in the cost with ``keypoint_weight`` (:mod:`.anchored_icp`): a generic atlas never has the
+   patient's shape, and pure surface ICP slides along the nearly translation-invariant torso
+   to trade that shape difference (≈ 6 mm along the body on the simulated phantom, from
+   perfect data). ``solver: open3d`` runs Open3D's plain point-to-plane ICP, as in the paper.
+   The scale stays the keypoint scale, or with ``scale: icp`` is refined with the pose.
 3. **Checks.** Too few points, a degenerate or inconsistent landmark triangle, an implausible
    scale, low fitness, a large inlier RMSE, or an ICP that wandered far from the landmarks all
    raise :class:`~autobiopsy.errors.RegistrationFailed`.
@@ -37,6 +41,7 @@ from autobiopsy.context import BuildContext
 from autobiopsy.errors import RegistrationFailed
 from autobiopsy.model import Atlas, Keypoints, Pose, RGBDCapture, SkinPatch
 from autobiopsy.model import Registration as RegistrationResult
+from autobiopsy.plugins.registration.anchored_icp import anchored_icp
 from autobiopsy.plugins.registration.cloud import (
     estimate_normals,
     sample_mesh,
@@ -68,12 +73,16 @@ class AtirConfig(BaseModel):
         crop_margin_m: the patient cloud is cropped to the keypoint-mapped atlas skin's
             bounding box grown by this much.
         atlas_points: points sampled over the atlas skin mesh (seeded).
+        solver: ``anchored`` (point-to-plane ICP keeping the landmarks in the cost, see
+            :mod:`.anchored_icp`) or ``open3d`` (Open3D's plain point-to-plane ICP, the
+            paper's method).
+        keypoint_weight: weight of the landmark term relative to the mean squared surface
+            residual (``anchored`` only; 0 makes it plain point-to-plane ICP).
         max_correspondence_m: ICP correspondence distances, one stage each, coarse to fine.
         max_iterations: ICP iterations per stage at most.
-        relative_tolerance: a stage ends when fitness and inlier RMSE change by less than this
-            fraction between iterations.
-        robust_kernel_m: Tukey robust-kernel width for point-to-plane ICP (None: least
-            squares).
+        relative_tolerance: (``open3d``) a stage ends when fitness and inlier RMSE change by
+            less than this fraction between iterations.
+        robust_kernel_m: (``open3d``) Tukey robust-kernel width (None: least squares).
         min_points: fewest patient points (after cropping/downsampling) and correspondences.
         min_fitness: smallest acceptable final fitness.
         max_inlier_rmse_m: largest acceptable final inlier RMSE.
@@ -99,6 +108,8 @@ class AtirConfig(BaseModel):
     voxel_size_m: float = Field(default=0.004, ge=0.0)
     crop_margin_m: float = Field(default=0.03, ge=0.0)
     atlas_points: int = Field(default=8000, ge=100)
+    solver: Literal["anchored", "open3d"] = "anchored"
+    keypoint_weight: float = Field(default=0.1, ge=0.0)
     max_correspondence_m: tuple[float, ...] = (0.03, 0.012, 0.006)
     max_iterations: int = Field(default=30, ge=1)
     relative_tolerance: float = Field(default=1e-6, gt=0.0)
@@ -212,16 +223,52 @@ class AtirRegistration(Registration):
             raise RegistrationFailed(f"only {len(source_pts)} patient points near the atlas "
                                      f"(need {cfg.min_points})")
 
-        source = to_o3d(source_pts)
-        target = to_o3d(target_pts, skin_n)
+        M0 = tf.inverse(T0)  # patient (B) -> scaled atlas (A')
+        if cfg.solver == "anchored":
+            names = sorted(set(keypoints.positions) & set(atlas.keypoints))
+            try:
+                out = anchored_icp(
+                    source_pts, target_pts, skin_n, M0, cfg.max_correspondence_m,
+                    landmarks_source=np.array([keypoints.positions[n] for n in names]),
+                    landmarks_target=s0 * np.array([atlas.keypoints[n] for n in names]),
+                    landmark_weight=cfg.keypoint_weight, with_scale=cfg.scale == "icp",
+                    max_iterations=cfg.max_iterations, min_correspondences=cfg.min_points)
+            except ValueError as exc:
+                raise RegistrationFailed(f"ICP lost the surface: {exc}") from None
+            M, iterations = out.transform, out.iterations
+        else:
+            M, iterations = self._open3d_icp(source_pts, target_pts, skin_n, M0)
+
         reg = o3d.pipelines.registration
+        source, target = to_o3d(source_pts), to_o3d(target_pts, skin_n)
+        final = reg.evaluate_registration(source, target, cfg.max_correspondence_m[-1], M)
+        sigma, R, t = _split_scaled(M)
+        scale = s0 / sigma
+        transform = tf.make(R.T, -R.T @ t / sigma)
+        result = RegistrationResult(
+            transform=Pose(matrix=transform, parent="B", child="A"),
+            scale=scale, fitness=float(final.fitness), inlier_rmse_m=float(final.inlier_rmse),
+            iterations=iterations, keypoint_rmse_m=sim.rmse)
+        self._check(result, keypoints, atlas)
+        self.context.log.info(
+            "atir: keypoint RMSE %.1f mm, scale %.3f, fitness %.3f, inlier RMSE %.2f mm, "
+            "%d ICP iterations on %d points", 1e3 * sim.rmse, scale, result.fitness,
+            1e3 * result.inlier_rmse_m, iterations, len(source_pts))
+        return result
+
+    def _open3d_icp(self, source_pts: FloatArray, target_pts: FloatArray,
+                    target_normals: FloatArray, M: FloatArray) -> tuple[FloatArray, int]:
+        """Plain Open3D point-to-plane ICP (``solver: open3d``), one iteration per call so the
+        iterations are counted; with ``scale: icp`` a last point-to-point stage with scaling.
+        Returns (source → target 4x4, iterations)."""
+        cfg = self.config
+        reg = o3d.pipelines.registration
+        source, target = to_o3d(source_pts), to_o3d(target_pts, target_normals)
         if cfg.robust_kernel_m is not None:
             plane = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=cfg.robust_kernel_m))
         else:
             plane = reg.TransformationEstimationPointToPlane()
         one_step = reg.ICPConvergenceCriteria(max_iteration=1)
-
-        M = tf.inverse(T0)  # patient (B) -> scaled atlas (A')
         iterations = 0
 
         def run_stage(dist: float, estimation: reg.TransformationEstimation) -> None:
@@ -248,21 +295,7 @@ class AtirRegistration(Registration):
         if cfg.scale == "icp":
             run_stage(cfg.max_correspondence_m[-1],
                       reg.TransformationEstimationPointToPoint(with_scaling=True))
-
-        final = reg.evaluate_registration(source, target, cfg.max_correspondence_m[-1], M)
-        sigma, R, t = _split_scaled(M)
-        scale = s0 / sigma
-        transform = tf.make(R.T, -R.T @ t / sigma)
-        result = RegistrationResult(
-            transform=Pose(matrix=transform, parent="B", child="A"),
-            scale=scale, fitness=float(final.fitness), inlier_rmse_m=float(final.inlier_rmse),
-            iterations=iterations, keypoint_rmse_m=sim.rmse)
-        self._check(result, keypoints, atlas)
-        self.context.log.info(
-            "atir: keypoint RMSE %.1f mm, scale %.3f, fitness %.3f, inlier RMSE %.2f mm, "
-            "%d ICP iterations on %d points", 1e3 * sim.rmse, scale, result.fitness,
-            1e3 * result.inlier_rmse_m, iterations, len(source_pts))
-        return result
+        return M, iterations
 
     def _check(self, result: RegistrationResult, keypoints: Keypoints, atlas: Atlas) -> None:
         cfg = self.config

@@ -32,10 +32,12 @@ def _errors(reg: Registration, scene: dict[str, object], points: np.ndarray) -> 
     return np.linalg.norm(reg.map_points(points) - true, axis=1)
 
 
-@pytest.mark.parametrize("scale", ["keypoints", "icp"])
-def test_atir_recovers_a_known_similarity(scene: dict[str, object], scale: str) -> None:
+@pytest.mark.parametrize(("solver", "scale"), [("anchored", "keypoints"), ("anchored", "icp"),
+                                               ("open3d", "keypoints")])
+def test_atir_recovers_a_known_similarity(scene: dict[str, object], solver: str,
+                                          scale: str) -> None:
     at = scene["atlas"]
-    reg = _stage(scale=scale).register(scene["capture"], scene["keypoints"], at)  # type: ignore[arg-type]
+    reg = _stage(solver=solver, scale=scale).register(scene["capture"], scene["keypoints"], at)  # type: ignore[arg-type]
     skin_err = _errors(reg, scene, at.skin.vertices)  # type: ignore[attr-defined]
     liver = at.organs["liver"].vertices  # type: ignore[attr-defined]
     liver_err = np.linalg.norm(reg.map_points(liver).mean(axis=0)
