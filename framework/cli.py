@@ -13,6 +13,7 @@ from pathlib import Path
 
 import click
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from autobiopsy import __version__
@@ -34,6 +35,21 @@ def _fail_input(exc: AutobiopsyError) -> None:
     for p in problems:
         err.print(f"[red]error[/red]: {p}", highlight=False, markup=True, soft_wrap=True)
     sys.exit(2)
+
+
+def _brief(summary: dict[str, object]) -> str:
+    """A one-line rendering of a step summary, floats to 3 significant digits."""
+    def fmt(v: object) -> str:
+        if isinstance(v, float):
+            return f"{v:.3g}"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k}: {fmt(x)}" for k, x in v.items()) + "}"
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return str(v)
+
+    text = ", ".join(f"{k}={fmt(v)}" for k, v in summary.items() if k != "components")
+    return text if len(text) <= 120 else text[:117] + "..."
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -66,9 +82,9 @@ def run(profile: str, out_dir: str | None, seed: int | None) -> None:
     for col in ("step", "status", "wall s", "robot s", "summary"):
         table.add_column(col)
     for rec in report.steps:
-        summary = rec.error if rec.error else json.dumps(rec.summary, default=str)[:90]
+        summary = rec.error if rec.error else _brief(rec.summary)
         table.add_row(rec.step, rec.status, f"{rec.wall_s:.2f}",
-                      "" if rec.device_s is None else f"{rec.device_s:.2f}", summary)
+                      "" if rec.device_s is None else f"{rec.device_s:.2f}", escape(summary))
     out.print(table)
     for res in report.results:
         out.print(f"lesion {res.lesion_label}: targeting error {res.error_m * 1e3:.2f} mm "
@@ -76,7 +92,7 @@ def run(profile: str, out_dir: str | None, seed: int | None) -> None:
     out.print(f"run folder: {engine.run_dir}")
     if report.status in ("failed", "interrupted"):
         err.print(f"[red]{report.status}[/red] in step {report.failed_step}: "
-                  f"{report.error_type}: {report.error}")
+                  f"{report.error_type}: {escape(report.error or '')}")
         if report.safe_actions:
             err.print("safe actions: " + "; ".join(report.safe_actions))
         sys.exit(1)

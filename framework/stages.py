@@ -20,6 +20,7 @@ from pydantic import BaseModel
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm
+from autobiopsy.errors import TargetUnreachable
 from autobiopsy.model import (
     Atlas,
     ClusterResult,
@@ -112,19 +113,30 @@ class Controller(Stage):
 
     def follow(self, arm: Arm, path: ScanPath, on_waypoint: WaypointCallback) -> list[MotionResult]:
         """Visit every waypoint in order, calling ``on_waypoint(k, result)`` at each (the engine
-        grabs an ultrasound frame there). Poses outside the safety workspace are skipped."""
+        grabs an ultrasound frame there). Poses outside the safety workspace, and poses the
+        arm cannot reach (``TargetUnreachable``), are skipped and reported, as the paper skips
+        points outside its safety workspace; every other error ends the scan."""
         results: list[MotionResult] = []
         for k in range(len(path)):
             target = path.pose(k)
             if not self.in_workspace(target):
-                result = MotionResult(reached=False, skipped=True, final_pose=arm.probe_pose(),
-                                      position_error_m=float(np.linalg.norm(
-                                          arm.probe_pose().translation - target.translation)))
+                result = self._skipped(arm, target, "outside the safety workspace")
             else:
-                result = self.move_to(arm, target, contact=True)
+                try:
+                    result = self.move_to(arm, target, contact=True)
+                except TargetUnreachable as exc:
+                    self.context.log.warning("waypoint %d skipped: %s", k, exc)
+                    result = self._skipped(arm, target, f"unreachable: {exc}")
             results.append(result)
             on_waypoint(k, result)
         return results
+
+    @staticmethod
+    def _skipped(arm: Arm, target: Pose, why: str) -> MotionResult:
+        here = arm.probe_pose()
+        return MotionResult(reached=False, skipped=True, note=why, final_pose=here,
+                            position_error_m=float(np.linalg.norm(here.translation
+                                                                  - target.translation)))
 
     def in_workspace(self, target: Pose) -> bool:
         """Whether ``target``'s position lies in the safety workspace (True without one)."""

@@ -23,10 +23,10 @@ stages:
   evaluator: {plugin: ground-truth}
 workflow:
   organ: liver
-  camera_view:
-    position_m: [0.55, 0.0, 0.75]
-    look_at_m: [0.55, 0.0, 0.15]
-    right_m: [0.0, -1.0, 0.0]
+  camera_view:               # straight above the markers, ~0.42 m from the skin
+    position_m: [0.55, 0.10, 0.615]
+    look_at_m: [0.55, 0.10, 0.0]
+    right_m: [1.0, 0.0, 0.0]
   save_frames: detections
   volume_voxel_mm: 1.0
 safety:

@@ -197,3 +197,13 @@ def test_observer_hooks(registry, write_profile, tmp_path):
     assert "frame:0:1" in ev and "frame:2:1" in ev and "lesion:0" in ev
     assert ev.index("start:scan") < ev.index("frame:0:1") < ev.index("end:scan:ok")
     assert ev[-1] == "finished:completed"
+
+
+def test_unplannable_lesion_is_skipped_and_the_run_goes_on(registry, write_profile, tmp_path):
+    _, report = run(registry, write_profile, tmp_path, needle_planner={"fail": True})
+    assert report.status == "completed", report.error
+    needle = next(s for s in report.steps if s.step == "needle[0]")
+    assert needle.status == "skipped" and needle.error_type == "NeedleError"
+    top = next(s for s in report.steps if s.step == "needles")
+    assert top.summary["not_plannable"] == [0]
+    assert "needle.insert" not in fakes.JOURNAL and "arm.stop" not in fakes.JOURNAL

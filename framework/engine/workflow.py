@@ -28,7 +28,13 @@ import numpy as np
 from autobiopsy.components import Registry, default_registry
 from autobiopsy.engine.recorder import RunRecorder, default_run_dir
 from autobiopsy.engine.rig import Rig, build_rig
-from autobiopsy.errors import AutobiopsyError, ConfigError, Interrupted
+from autobiopsy.errors import (
+    AutobiopsyError,
+    ConfigError,
+    Interrupted,
+    NeedleError,
+    TargetUnreachable,
+)
 from autobiopsy.model import (
     Atlas,
     ClusterResult,
@@ -64,6 +70,14 @@ STEPS: list[tuple[str, tuple[str, ...]]] = [
     ("needles", ("needle_planner", "needle_driver", "arm", "controller")),
 ]
 """Workflow steps and the slots each needs, in order."""
+
+
+class _Unplannable(Exception):
+    """The needle planner found no safe plan for one lesion (nothing has moved)."""
+
+    def __init__(self, cause: AutobiopsyError) -> None:
+        self.cause = cause
+        super().__init__(str(cause))
 
 
 @dataclass
@@ -456,12 +470,22 @@ class Engine:
         assert rig.arm is not None and rig.controller is not None
         if self.state.patch is None:
             raise ConfigError([f"{self.profile.source}: needle planning needs a skin patch"])
-        done = 0
+        done, unplannable = 0, []
         for lesion in self._targets():
-            self._timed(f"needle[{lesion.label}]", functools.partial(self._one_needle, lesion))
-            done += 1
+            try:
+                self._timed(f"needle[{lesion.label}]",
+                            functools.partial(self._one_needle, lesion))
+                done += 1
+            except _Unplannable as exc:
+                # Nothing moved: the planner found no safe insertion for this lesion. Record
+                # it and go on with the others (as the paper skips unreachable points).
+                self._failed_at = None
+                record = self.report.steps[-1]
+                record.status, record.error_type = "skipped", type(exc.cause).__name__
+                unplannable.append(lesion.label)
+                log.warning("lesion %d not targeted: %s", lesion.label, exc.cause)
         errors = [r.error_m for r in self.report.results]
-        return {"lesions_targeted": done,
+        return {"lesions_targeted": done, "not_plannable": unplannable,
                 "mean_error_mm": 1e3 * float(np.mean(errors)) if errors else None}
 
     def _one_needle(self, lesion: Lesion) -> dict[str, Any]:
@@ -470,12 +494,14 @@ class Engine:
         assert arm is not None and ctl is not None and needle is not None
         assert rig.needle_planner is not None and self.state.patch is not None
         t_start = self._device_time() or 0.0
-        plan = rig.needle_planner.plan(lesion, self.state.patch, arm.tool)
+        try:
+            plan = rig.needle_planner.plan(lesion, self.state.patch, arm.tool)
+        except (NeedleError, TargetUnreachable) as exc:
+            raise _Unplannable(exc) from exc
         if plan.depth_m > self.profile.safety.max_insertion_depth_m:
-            from autobiopsy.errors import NeedleError
-
-            raise NeedleError(f"planned depth {plan.depth_m * 1e3:.1f} mm exceeds the "
-                              f"{self.profile.safety.max_insertion_depth_m * 1e3:.1f} mm limit")
+            raise _Unplannable(NeedleError(
+                f"planned depth {plan.depth_m * 1e3:.1f} mm exceeds the "
+                f"{self.profile.safety.max_insertion_depth_m * 1e3:.1f} mm limit"))
         self.report.plans.append(plan)
         motion = ctl.move_to(arm, plan.probe_pose, contact=True)
         self.state.motions.append(motion)

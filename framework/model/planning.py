@@ -140,7 +140,8 @@ class MotionResult(Record):
 
     Attributes:
         reached: whether the controller considers the target reached.
-        skipped: the target lay outside the safety workspace and was not attempted.
+        skipped: the target was not attempted (outside the safety workspace, unreachable).
+        note: why it was skipped, or other remarks.
         final_pose: measured probe pose ``T_B^U`` at the end.
         position_error_m: distance of the final probe position from the target.
         force_n: contact force along the probe axis at the end, newtons (pushing into skin > 0).
@@ -152,6 +153,7 @@ class MotionResult(Record):
 
     reached: bool
     skipped: bool = False
+    note: str = ""
     final_pose: Pose
     position_error_m: float = Field(ge=0.0)
     force_n: float = 0.0
