@@ -28,6 +28,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
+from scipy import ndimage
 
 from autobiopsy import transforms as tf
 from autobiopsy.devices import TrueLesion
@@ -459,8 +460,12 @@ class Phantom:
         return tf.apply(tf.inverse(self.T_B_M), P)
 
     def _ab(self, xy: FloatArray) -> tuple[FloatArray, FloatArray]:
-        local = (xy - self._c2) @ self._R2  # R^T (xy - c)
-        return local[:, 0], local[:, 1]
+        """Mannequin (a, b) of base positions (N, 2): ``R^T (xy - c)``, written out (a tiny
+        matrix product goes through BLAS, which is slow for long, thin arrays)."""
+        c, s = self._R2[0, 0], self._R2[1, 0]
+        dx = xy[:, 0] - self._c2[0]
+        dy = xy[:, 1] - self._c2[1]
+        return c * dx + s * dy, c * dy - s * dx
 
     # --- skin ----------------------------------------------------------------------------
     @cached_property
@@ -488,10 +493,16 @@ class Phantom:
         return v[:, 0], v[:, 1], v[:, 2]
 
     def _interp(self, ab: FloatArray) -> FloatArray:
-        """(N, 3) [h, dh/da, dh/db] at mannequin (a, b) points (N, 2); few numpy calls, so a
-        handful of points costs microseconds."""
+        """(N, 3) [h, dh/da, dh/db] at mannequin (a, b) points (N, 2), bilinear in the grid
+        (0 outside it). Few numpy calls, so the contact model's handful of points costs
+        microseconds; large queries go through ``scipy.ndimage.map_coordinates``."""
         a0, b0, d, na, nb, table = self._grid
         f = (ab - (a0, b0)) * (1.0 / d)
+        if len(f) > 2000:
+            coords = np.stack([f[:, 1], f[:, 0]])
+            return np.stack([
+                ndimage.map_coordinates(self._grid_images[i], coords, order=1,
+                                        mode="constant", cval=0.0) for i in range(3)], axis=1)
         i = f.astype(np.int64)
         t = f - i
         outside = (f < 0.0) | (f >= (na - 1, nb - 1))
@@ -509,13 +520,21 @@ class Phantom:
             v[outside.any(axis=1)] = 0.0
         return v
 
+    @cached_property
+    def _grid_images(self) -> list[FloatArray]:
+        _, _, _, na, nb, table = self._grid
+        return [np.ascontiguousarray(table[:, i].reshape(nb, na)) for i in range(3)]
+
     def skin_height_and_normal(self, xy: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Undeformed skin height z (B) at base positions ``xy`` (N, 2) and the outward unit
         normals (N, 3); the table top (normal +z) outside the body."""
         XY = np.asarray(xy, dtype=float).reshape(-1, 2)
-        v = self._interp((XY - self._c2) @ self._R2)
+        a, b = self._ab(XY)
+        v = self._interp(np.column_stack([a, b]))
+        c, s = self._R2[0, 0], self._R2[1, 0]
         n = np.empty((len(XY), 3))
-        n[:, :2] = -(v[:, 1:] @ self._R2.T)  # minus the gradient in base x, y
+        n[:, 0] = s * v[:, 2] - c * v[:, 1]  # minus the gradient in base x, y (R · ∇_ab)
+        n[:, 1] = -s * v[:, 1] - c * v[:, 2]
         n[:, 2] = 1.0
         n /= np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
         return v[:, 0] + self.config.table_height_m, n
@@ -566,14 +585,17 @@ class Phantom:
         echo[agar] = cfg.agar_echogenicity
         att[agar] = cfg.agar_attenuation
         if len(self._lesion_c) and agar.any():
-            d2 = ((P[:, None, :] - self._lesion_c[None, :, :]) ** 2).sum(axis=2)
+            idx = np.flatnonzero(agar)
+            Q = P[idx]
+            d2 = ((Q[:, None, :] - self._lesion_c[None, :, :]) ** 2).sum(axis=2)
             hit = d2 <= (self._lesion_r**2)[None, :]
-            hit &= agar[:, None]
             any_hit = hit.any(axis=1)
-            k = np.argmax(hit, axis=1)
-            label[any_hit] = (LESION_LABEL_BASE + k[any_hit]).astype(np.int16)
-            echo[any_hit] = cfg.lesion_echogenicity
-            att[any_hit] = cfg.lesion_attenuation
+            if any_hit.any():
+                k = np.argmax(hit[any_hit], axis=1)
+                sel = idx[any_hit]
+                label[sel] = (LESION_LABEL_BASE + k).astype(np.int16)
+                echo[sel] = cfg.lesion_echogenicity
+                att[sel] = cfg.lesion_attenuation
         return TissueSample(label=label, echogenicity=echo.astype(np.float32),
                             attenuation_db_cm_mhz=att.astype(np.float32))
 

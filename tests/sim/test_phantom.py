@@ -37,14 +37,23 @@ def test_skin_is_an_uneven_abdomen_at_table_height(phantom: Phantom) -> None:
     assert np.allclose(np.linalg.norm(n, axis=1), 1.0) and np.all(n[:, 2] > 0.5)
 
 
-def test_normals_match_the_height_gradient(phantom: Phantom) -> None:
-    g = np.random.default_rng(1).uniform([0.45, -0.12], [0.65, 0.18], (50, 2))
+@pytest.mark.parametrize("yaw", [0.0, 0.5])
+def test_normals_match_the_height_gradient(yaw: float) -> None:
+    phantom = Phantom(PhantomConfig(yaw_rad=yaw), seed=7)
+    g = np.random.default_rng(1).uniform([-0.1, -0.12], [0.1, 0.18], (50, 2))
+    g = g @ tf.rotz(yaw)[:2, :2].T + phantom.config.center_xy_m
     e = 1e-5
     hx = (phantom.skin_height(g + [e, 0]) - phantom.skin_height(g - [e, 0])) / (2 * e)
     hy = (phantom.skin_height(g + [0, e]) - phantom.skin_height(g - [0, e])) / (2 * e)
     fd = np.column_stack([-hx, -hy, np.ones(len(g))])
     fd /= np.linalg.norm(fd, axis=1, keepdims=True)
     assert np.abs(fd - phantom.skin_normal(g)).max() < 0.02
+    # large queries take the other interpolation path and agree
+    many = np.vstack([g, np.random.default_rng(2).uniform([0.3, -0.4], [0.8, 0.4], (3000, 2))])
+    h_many = phantom.skin_height(many)
+    assert np.allclose(h_many[:50], phantom.skin_height(g), atol=1e-12)
+    assert np.allclose(phantom.tissue(np.column_stack([many, h_many - 0.01])).label[:50] > 0,
+                       True)
 
 
 def test_markers_sit_on_the_skin_near_their_landmarks(phantom: Phantom) -> None:
