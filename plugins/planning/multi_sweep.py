@@ -1,15 +1,16 @@
 """The multi-sweep scan planner (paper, Sec. II-C).
 
 The patch is described in a right-handed frame ``(a1, a2, a3)``: ``a3`` its mean outward
-normal, ``a1`` the sweep direction (the patch's principal in-plane axis, or a base axis
-projected onto the patch plane; signed so that ``a1 · y_B ≥ 0``), ``a2 = a3 × a1``. The planner
-lays ``n`` parallel sweep lines along ``a1`` across ``a2``: the centres of ``sweeps`` equal
-bands of the patch's width, or, without a count, lines ``sweep_spacing_m`` apart whose
-±spacing/2 bands cover the width. Each line is clipped to the patch's convex hull and gets
-``m`` poses from end to end (``poses_per_sweep``, or one every ``step_m``, centred). Sweeps
-run in serpentine order (even sweeps along +a1, odd ones back). Each position is the smoothed
-skin surface under the grid point (:class:`~autobiopsy.plugins.planning.surface.SkinSurface`),
-and the probe z axis is the inward normal there (tilt from ``-a3`` limited to ``max_tilt_rad``).
+normal, ``a1`` the sweep direction (a base axis projected onto the patch plane, base y by
+default, or the patch's principal in-plane axis; signed so that ``a1 · y_B ≥ 0``),
+``a2 = a3 × a1``. The planner lays ``n`` parallel sweep lines along ``a1`` across ``a2``: the
+centres of ``sweeps`` equal bands of the patch's width, or, without a count, lines
+``sweep_spacing_m`` apart whose ±spacing/2 bands cover the width. Each line is clipped to the
+patch's convex hull and gets ``m`` poses from end to end (``poses_per_sweep``, or one every
+``step_m``, centred). Sweeps run in serpentine order (even sweeps along +a1, odd ones back).
+Each position is the smoothed skin surface under the grid point
+(:class:`~autobiopsy.plugins.planning.surface.SkinSurface`), and the probe z axis is the
+inward normal there (tilt from ``-a3`` limited to ``max_tilt_rad``).
 
 Orientation (the paper's equation, :func:`autobiopsy.transforms.look_rotation`):
 ``x = z × r / |z × r|``, ``y = z × x``, with the reference ``r``:
@@ -18,7 +19,7 @@ Orientation (the paper's equation, :func:`autobiopsy.transforms.look_rotation`):
   is then perpendicular to the sweep and the probe moves along its elevation axis
   (``y_U ≈ −a1``): consecutive frames are parallel slices, the usual way to build a 3-D volume
   from a 2-D probe. With ``sweep_axis: y`` on a level patch ``r`` is the base y axis, exactly
-  the paper's ``y_global``.
+  the paper's ``y_global`` (the default).
 - ``image_plane: along``: ``r = a2``; the image plane contains the sweep direction
   (``x_U ≈ a1``).
 
@@ -55,8 +56,10 @@ class MultiSweepConfig(BaseModel):
         sweep_spacing_m: distance between sweep lines when ``sweeps`` is None.
         poses_per_sweep: poses m per sweep; None: one every ``step_m`` along each sweep.
         step_m: distance between poses when ``poses_per_sweep`` is None.
-        sweep_axis: sweep direction: the patch's ``principal`` in-plane axis, or the base
-            ``x`` or ``y`` axis projected onto the patch plane.
+        sweep_axis: sweep direction: the base ``y`` (default; with ``image_plane: across``
+            this is the paper's orientation equation with ``y_global``) or ``x`` axis
+            projected onto the patch plane, or the patch's ``principal`` in-plane axis (its
+            sign and, on a roundish patch, its direction can change with noise).
         image_plane: ``across`` the sweep (probe moves along its elevation) or ``along`` it.
         edge_margin_m: keep poses this far inside the patch's extent (both directions).
         smoothing_radius_m: neighbourhood radius of the surface interpolation.
@@ -71,7 +74,7 @@ class MultiSweepConfig(BaseModel):
     sweep_spacing_m: float = Field(default=0.03, gt=0.0)
     poses_per_sweep: int | None = Field(default=None, ge=1)
     step_m: float = Field(default=0.004, gt=0.0)
-    sweep_axis: Literal["principal", "x", "y"] = "principal"
+    sweep_axis: Literal["principal", "x", "y"] = "y"
     image_plane: Literal["across", "along"] = "across"
     edge_margin_m: float = Field(default=0.0, ge=0.0)
     smoothing_radius_m: float = Field(default=0.012, gt=0.0)

@@ -59,7 +59,8 @@ def test_n_by_m_rigid_poses_on_the_patch_pointing_into_the_skin() -> None:
 
 
 def test_sweeps_follow_the_principal_axis_in_serpentine_order() -> None:
-    path = _planner(sweeps=3, poses_per_sweep=6).plan(_flat(lx=0.12, ly=0.06))
+    path = _planner(sweep_axis="principal", sweeps=3, poses_per_sweep=6).plan(
+        _flat(lx=0.12, ly=0.06))
     p = path.poses[:, :3, 3]
     for i in range(3):
         s = p[path.sweep == i]
@@ -70,12 +71,13 @@ def test_sweeps_follow_the_principal_axis_in_serpentine_order() -> None:
     assert np.allclose(lines, [-0.02, 0.0, 0.02], atol=1e-9)  # centres of 3 equal bands
     # Image plane across the sweep: the probe moves along its elevation axis y_U = -a1.
     assert np.allclose(path.poses[:, :3, 1], [-1.0, 0.0, 0.0], atol=1e-9)
-    straight = _planner(sweeps=3, poses_per_sweep=6, serpentine=False).plan(_flat(ly=0.06))
+    straight = _planner(sweep_axis="principal", sweeps=3, poses_per_sweep=6,
+                        serpentine=False).plan(_flat(ly=0.06))
     assert all(np.all(np.diff(straight.poses[straight.sweep == i, 0, 3]) > 0) for i in range(3))
 
 
 def test_paper_orientation_with_base_y_sweeps() -> None:
-    path = _planner(sweep_axis="y", sweeps=2, poses_per_sweep=5).plan(_flat())
+    path = _planner(sweeps=2, poses_per_sweep=5).plan(_flat())  # default: sweeps along y
     R_paper = tf.look_rotation([0.0, 0.0, -1.0], [0.0, 1.0, 0.0])
     assert np.allclose(path.poses[:, :3, :3], R_paper, atol=1e-9)
     assert np.ptp(path.poses[path.sweep == 0, 0, 3]) < 1e-9  # sweeps run along base y
@@ -85,7 +87,7 @@ def test_paper_orientation_with_base_y_sweeps() -> None:
 
 
 def test_spacing_and_step_define_the_grid() -> None:
-    path = _planner(sweep_spacing_m=0.02, step_m=0.01).plan(_flat())
+    path = _planner(sweep_axis="x", sweep_spacing_m=0.02, step_m=0.01).plan(_flat())
     assert len(set(path.sweep.tolist())) == 4  # 80 mm wide: 4 lines 20 mm apart
     assert np.allclose(sorted(set(path.poses[:, 1, 3].round(9))), [-0.03, -0.01, 0.01, 0.03])
     first = path.poses[path.sweep == 0, :3, 3]
@@ -145,8 +147,8 @@ def test_degenerate_patches_raise() -> None:
     with pytest.raises(PlanningFailed, match="cancel"):
         _planner().plan(cancel)
     with pytest.raises(PlanningFailed, match="line"):
-        _planner().plan(SkinPatch(organ="liver", points=line, normals=np.tile([0, 0, 1.0],
-                                                                             (30, 1))))
+        _planner().plan(SkinPatch(organ="liver", points=line[:, [1, 0, 2]] + [0.55, -0.55, 0],
+                                  normals=np.tile([0, 0, 1.0], (30, 1))))  # along y
     with pytest.raises(PlanningFailed, match="margin"):
         _planner(edge_margin_m=0.05).plan(_flat())
     up = SkinPatch(organ="liver", points=np.column_stack([np.full(30, 0.5), np.zeros(30),
