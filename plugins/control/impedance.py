@@ -9,8 +9,10 @@ Torque law (arm with ``Capability.JOINT_TORQUE``), per control period::
         + c(q, q̇) + g(q)                                   pinocchio nonLinearEffects
 
 with K = diag(k_t I₃, k_r I₃) in KUKA Sunrise's ranges (0–5000 N/m, 0–300 N·m/rad) and
-D = 2ζ√(K·m) from the damping ratio ζ (0.1–1.0) and a small apparent mass / inertia (the
-iiwa's tiny wrist inertias make unit-inertia rotational damping unstable at 1 kHz).
+D = ζ (Λ^½ K^½ + K^½ Λ^½) from the damping ratio ζ (0.1–1.0) and the task-space inertia
+Λ(q) = (J M⁻¹ Jᵀ)⁻¹ (the "2ζ√(K·m)" rule with the arm's real apparent mass: a fixed unit mass
+over-damps the iiwa's light wrist, which diverges at 1 kHz, and under-damps its heavy
+translations). The damping is capped at half the explicit-integration bound per joint.
 
 The set-point ``T_sp`` follows a minimum-jerk joint trajectory between IK solutions of the
 targets (its forward kinematics; the trajectory is also the null-space posture, which keeps
@@ -64,8 +66,8 @@ class ImpedanceConfig(MotionConfig):
         damping_ratio: ζ (Sunrise: 0.1–1.0, default 0.7).
         stiffness_null: null-space stiffness; torque path: k_n in 1/s² (the torque is scaled by
             M(q)); native path: passed to the arm (N·m/rad).
-        apparent_mass_kg: mass m in D_t = 2ζ√(k_t m).
-        apparent_inertia_kgm2: inertia in D_r = 2ζ√(k_r I).
+        inertia_update_s: how often the task-space inertia Λ(q) behind the damping is
+            recomputed, seconds.
         desired_force_n: contact force to hold along the probe axis, N.
         force_gain_m_per_ns: force-loop gain k_f (set-point shift rate per newton of error).
         max_offset_m: largest set-point shift beyond a contact target along the probe axis.
@@ -77,8 +79,7 @@ class ImpedanceConfig(MotionConfig):
     stiffness_rot_nm_per_rad: float = Field(default=150.0, ge=0, le=300)
     damping_ratio: float = Field(default=0.7, ge=0.1, le=1.0)
     stiffness_null: float = Field(default=10.0, ge=0)
-    apparent_mass_kg: float = Field(default=2.0, gt=0)
-    apparent_inertia_kgm2: float = Field(default=0.02, gt=0)
+    inertia_update_s: float = Field(default=0.01, gt=0, le=1.0)
     desired_force_n: float = Field(default=5.0, ge=0)
     force_gain_m_per_ns: float = Field(default=0.01, ge=0)
     max_offset_m: float = Field(default=0.03, gt=0, le=0.1)
@@ -95,10 +96,9 @@ class ImpedanceController(KinematicController):
         super().__init__(config, context)
         c = config
         self._K = np.array([c.stiffness_trans_n_per_m] * 3 + [c.stiffness_rot_nm_per_rad] * 3)
-        d_t = 2.0 * c.damping_ratio * math.sqrt(c.stiffness_trans_n_per_m * c.apparent_mass_kg)
-        d_r = 2.0 * c.damping_ratio * math.sqrt(c.stiffness_rot_nm_per_rad
-                                                * c.apparent_inertia_kgm2)
-        self._D = np.array([d_t] * 3 + [d_r] * 3)
+        self._K_sqrt = np.sqrt(self._K)
+        self._D = np.zeros((6, 6))  # Cartesian damping matrix, from Λ(q)
+        self._D_age = math.inf  # seconds since the damping was computed
         self._kn = c.stiffness_null
         self._dn = 2.0 * math.sqrt(c.stiffness_null)
         self._reg6 = 1e-4 * np.eye(6)  # regularises J Jᵀ near singularities
@@ -219,33 +219,57 @@ class ImpedanceController(KinematicController):
 
     # --- one control period ----------------------------------------------------------------
     def torque(self, arm: Arm, state: ArmState, T_sp: FloatArray, q_null: FloatArray,
-               off: FloatArray) -> FloatArray:
+               off: FloatArray, dq_ref: FloatArray | None = None,
+               ddq_ref: FloatArray | None = None) -> FloatArray:
         """Joint torques (N·m, gravity and Coriolis included) of the impedance law for the
-        probe set-point ``T_sp`` and null-space posture ``q_null``."""
-        return self._torque(self.robot(arm), state.q, state.dq, T_sp, q_null, off,
+        probe set-point ``T_sp`` and null-space posture ``q_null``. ``dq_ref`` (rad/s) and
+        ``ddq_ref`` (rad/s²) are the set-point trajectory's joint velocity and acceleration:
+        the damping acts on the velocity relative to it and M(q)·q̈_ref is fed forward, so a
+        moving set-point is tracked without lag (default: at rest)."""
+        zero = np.zeros(len(state.q))
+        ref = zero if dq_ref is None else np.asarray(dq_ref, dtype=float)
+        acc = zero if ddq_ref is None else np.asarray(ddq_ref, dtype=float)
+        return self._torque(self.robot(arm), state.q, state.dq, T_sp, q_null, ref, acc, off,
                             arm.control_period_s, arm.description.tau_max)
 
     def _torque(self, robot: RobotModel, q: FloatArray, dq: FloatArray, T_sp: FloatArray,
-                q_null: FloatArray, off: FloatArray, dt: float,
-                tau_max: FloatArray) -> FloatArray:
+                q_null: FloatArray, dq_ref: FloatArray, ddq_ref: FloatArray,
+                off: FloatArray, dt: float, tau_max: FloatArray) -> FloatArray:
         terms = robot.update(q, dq, off)
         J = terms.jacobian
         M = terms.mass
         e = robot.pose_error(terms.pose, T_sp)
-        D = self._D
-        # Explicit 1 kHz integration diverges when a joint's share of the Cartesian damping
-        # exceeds its inertia (b_j·dt ≳ M_jj; the iiwa's wrist is light): cap the damping.
-        worst = float(np.max(((J * J).T @ D) * dt / M.diagonal()))
-        if worst > _DAMPING_BOUND:
-            D = D * (_DAMPING_BOUND / worst)
-        tau = J.T @ (self._K * e - D * (J @ dq))
+        self._D_age += dt
+        if self._D_age >= self.config.inertia_update_s:
+            self._D = self.damping_matrix(J, M, dt)
+            self._D_age = 0.0
+        dq_rel = dq - dq_ref
+        tau = J.T @ (self._K * e - self._D @ (J @ dq_rel))
         if self._kn > 0:
             # (I − Jᵀ (J Jᵀ)⁻¹ J) · M (k_n (q_n − q) − d_n q̇), without forming the projector.
-            y = M @ (self._kn * (q_null - q) - self._dn * dq)
+            y = M @ (self._kn * (q_null - q) - self._dn * dq_rel)
             JJt = J @ J.T + self._reg6
             tau += y - J.T @ np.linalg.solve(JJt, J @ y)
-        tau += terms.nle
+        tau += terms.nle + M @ ddq_ref
         return np.minimum(np.maximum(tau, -tau_max), tau_max)
+
+    def damping_matrix(self, J: FloatArray, M: FloatArray, dt: float) -> FloatArray:
+        """Cartesian damping D = ζ (Λ^½ K^½ + K^½ Λ^½) from the task-space inertia
+        Λ = (J M⁻¹ Jᵀ)⁻¹, so the damping ratio holds for the arm's real (configuration
+        dependent) apparent mass and inertia — a light wrist gets little rotational damping.
+        Capped so no joint's share exceeds half the explicit-integration bound
+        (b_j·dt ≤ M_jj / 2) at the control period ``dt``."""
+        lam_inv = J @ np.linalg.solve(M, J.T) + 1e-3 * np.eye(6)
+        lam = np.linalg.inv(lam_inv)
+        w, V = np.linalg.eigh(0.5 * (lam + lam.T))
+        lam_sqrt = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
+        ks = self._K_sqrt
+        D = self.config.damping_ratio * (lam_sqrt * ks[None, :] + ks[:, None] * lam_sqrt)
+        b = np.einsum("ij,ik,kj->j", J, D, J)  # diagonal of Jᵀ D J
+        worst = float(np.max(b * dt / M.diagonal()))
+        if worst > _DAMPING_BOUND:
+            D = D * (_DAMPING_BOUND / worst)
+        return D
 
     def update_offset(self, force_n: float, dt: float, force_sensing: bool) -> float:
         """Advance the force loop by one period: the set-point shift along the probe axis (m)
@@ -277,9 +301,11 @@ class _Loop:
         self.robot = ctl.robot(arm)
         self.force_sensing = arm.has(Capability.FORCE_SENSING)
         self.tau_max = np.asarray(arm.description.tau_max, dtype=float)
+        self.zero = np.zeros(len(self.tau_max))
         self.force = wd.last_force_n
 
-    def step(self, q_base: FloatArray, contact: bool) -> None:
+    def step(self, q_base: FloatArray, contact: bool, dq_base: FloatArray | None = None,
+             ddq_base: FloatArray | None = None) -> None:
         T_b = self.robot.fk(q_base, self.off)
         if contact:
             d = self.ctl.update_offset(self.force, self.dt, self.force_sensing)
@@ -291,17 +317,21 @@ class _Loop:
             self.state = self.arm.servo_impedance_setpoint(q_cmd)
         else:
             tau = self.ctl._torque(self.robot, self.state.q, self.state.dq, T_sp, q_base,
+                                   self.zero if dq_base is None else dq_base,
+                                   self.zero if ddq_base is None else ddq_base,
                                    self.off, self.dt, self.tau_max)
             self.state = self.arm.servo_joint_torques(tau)
         self.force = self.wd.check(self.state, self.ctl.probe_axis(self.state, self.off))
 
     def free(self, segment: JointSegment) -> None:
-        for qk in segment.positions:
-            self.step(qk, contact=False)
+        for qk, dqk, ddqk in zip(segment.positions, segment.velocities,
+                                 segment.accelerations, strict=True):
+            self.step(qk, False, dqk, ddqk)
 
     def contact(self, segment: JointSegment) -> None:
-        for qk in segment.positions:
-            self.step(qk, contact=True)
+        for qk, dqk, ddqk in zip(segment.positions, segment.velocities,
+                                 segment.accelerations, strict=True):
+            self.step(qk, True, dqk, ddqk)
 
     def settle_free(self, q_goal: FloatArray, max_s: float) -> None:
         tol = self.ctl.config.position_tolerance_m

@@ -20,6 +20,7 @@ __all__ = [
     "CartesianSegment",
     "JointSegment",
     "min_jerk",
+    "min_jerk_acceleration",
     "segment_duration",
 ]
 
@@ -34,6 +35,13 @@ def min_jerk(tau: NDArray[np.floating]) -> tuple[FloatArray, FloatArray]:
     s = t2 * t * (10.0 - 15.0 * t + 6.0 * t2)
     ds = 30.0 * t2 * (1.0 - 2.0 * t + t2)
     return s, ds
+
+
+def min_jerk_acceleration(tau: NDArray[np.floating]) -> FloatArray:
+    """d²s/dτ² = 60τ − 180τ² + 120τ³ of the minimum-jerk phase (0 outside [0, 1])."""
+    t = np.asarray(tau, dtype=float)
+    dds = 60.0 * t * (1.0 - 3.0 * t + 2.0 * t * t)
+    return np.where((t >= 0.0) & (t <= 1.0), dds, 0.0)
 
 
 def segment_duration(
@@ -61,7 +69,8 @@ class JointSegment:
     ``dt_s`` (the first sample is one period after the start; the last is ``q1``).
 
     Attributes:
-        positions: (N, n) joint positions, rad; velocities: (N, n) rad/s; times: (N,) s.
+        positions: (N, n) joint positions, rad; velocities: (N, n) rad/s;
+        accelerations: (N, n) rad/s²; times: (N,) s.
     """
 
     def __init__(self, q0: FloatArray, q1: FloatArray, duration_s: float, dt_s: float) -> None:
@@ -74,6 +83,8 @@ class JointSegment:
         delta = self.q1 - self.q0
         self.positions = self.q0 + s[:, None] * delta
         self.velocities = (ds / self.duration_s)[:, None] * delta
+        dds = min_jerk_acceleration(self.times / self.duration_s)
+        self.accelerations = (dds / self.duration_s**2)[:, None] * delta
 
     def __len__(self) -> int:
         return len(self.times)

@@ -29,7 +29,8 @@ class NativeImpedanceArm(Arm):
     capabilities = frozenset({Capability.NATIVE_IMPEDANCE, Capability.FORCE_SENSING})
 
     def __init__(self, skin_z: float, k_tissue: float = 1200.0, torque: bool = False,
-                 position: bool = False, context: BuildContext | None = None) -> None:
+                 position: bool = False, context: BuildContext | None = None,
+                 start: np.ndarray | None = None) -> None:
         super().__init__(None, context or BuildContext(slot="arm"))  # type: ignore[arg-type]
         self._tool = robot_urdf.sim_tool()
         self._desc = robot_urdf.description(self._tool, robot_urdf.write_urdf(self._tool))
@@ -37,6 +38,8 @@ class NativeImpedanceArm(Arm):
         self.skin_z = skin_z
         self.k_tissue = k_tissue
         self.q = self._desc.home_q.copy()
+        if start is not None:  # start with the probe at this pose T_B_U
+            self.q = self.model.ik(start, self.q, self._tool.T_E_U)
         self.t = 0.0
         self.force = 0.0
         self.settings: ImpedanceSettings | None = None
@@ -68,9 +71,10 @@ class NativeImpedanceArm(Arm):
         return 1e-3
 
     def state(self) -> ArmState:
-        return ArmState(time_s=self.t, q=self.q, dq=np.zeros(7), tau=np.zeros(7),
-                        flange_pose=Pose(matrix=self.model.fk(self.q)),
-                        wrench=np.array([0.0, 0.0, self.force, 0.0, 0.0, 0.0]))
+        flange = Pose.model_construct(matrix=self.model.fk(self.q), parent="B", child="E")
+        return ArmState.model_construct(
+            time_s=self.t, q=self.q, dq=np.zeros(7), tau=np.zeros(7), flange_pose=flange,
+            wrench=np.array([0.0, 0.0, self.force, 0.0, 0.0, 0.0]), in_contact=None)
 
     def stop(self) -> None:
         self.calls.append("stop")

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
-import autobiopsy
 from autobiopsy.context import BuildContext, SafetyLimits
 from autobiopsy.devices import Capability
 from autobiopsy.errors import ControlError, ForceLimitExceeded
 from autobiopsy.model import Pose
+from autobiopsy.plugins.control.impedance import ImpedanceConfig, ImpedanceController
+from autobiopsy.plugins.control.position import PositionConfig, PositionController
 from tests.control.native_arm import NativeImpedanceArm
 
 SKIN_Z = 0.26
@@ -22,15 +24,16 @@ def _target(x: float, y: float = 0.0, z: float = SKIN_Z) -> Pose:
 
 
 def _controller(context: BuildContext | None = None, **params):
-    from autobiopsy.components import Registry
+    return ImpedanceController(ImpedanceConfig(**params),
+                               context or BuildContext(slot="controller"))
 
-    reg = Registry()
-    return reg.create("controller", "impedance", context or BuildContext(slot="controller"),
-                      **params)
+
+def _hover(x: float) -> np.ndarray:
+    return _target(x, z=SKIN_Z + 0.035).matrix
 
 
 def test_native_path_configures_impedance_and_presses_with_desired_force():
-    arm = NativeImpedanceArm(skin_z=SKIN_Z)
+    arm = NativeImpedanceArm(skin_z=SKIN_Z, start=_hover(0.52))
     arm.connect()
     ctl = _controller(stiffness_trans_n_per_m=800.0, damping_ratio=0.5, desired_force_n=6.0)
     assert ctl.uses_native_impedance(arm)
@@ -57,7 +60,7 @@ def test_native_path_configures_impedance_and_presses_with_desired_force():
 
 def test_native_path_follows_skin_off_the_plan():
     # The real skin is 4 mm higher than planned: the force loop still finds 5 N.
-    arm = NativeImpedanceArm(skin_z=SKIN_Z + 0.004)
+    arm = NativeImpedanceArm(skin_z=SKIN_Z + 0.004, start=_hover(0.50))
     arm.connect()
     ctl = _controller()
     forces = [ctl.move_to(arm, _target(x), contact=True).force_n for x in (0.50, 0.505, 0.51)]
@@ -65,7 +68,7 @@ def test_native_path_follows_skin_off_the_plan():
 
 
 def test_native_path_stops_on_force_limit():
-    arm = NativeImpedanceArm(skin_z=SKIN_Z)
+    arm = NativeImpedanceArm(skin_z=SKIN_Z, start=_hover(0.52))
     arm.connect()
     # A desired force above the safety limit must trip the watchdog during the approach.
     ctl = _controller(BuildContext(slot="controller", safety=SafetyLimits(force_limit_n=3.0)))
@@ -89,15 +92,24 @@ def test_arm_without_torque_or_impedance_is_refused():
     with pytest.raises(ControlError):
         _controller().move_to(arm, _target(0.52), contact=True)
     with pytest.raises(ControlError):
-        autobiopsy.create("controller", "position").move_to(arm, _target(0.52))
+        PositionController(PositionConfig(), BuildContext()).move_to(arm, _target(0.52))
 
 
 def test_stiffness_outside_sunrise_ranges_is_rejected():
-    from autobiopsy.errors import ConfigError
+    with pytest.raises(ValidationError):
+        ImpedanceConfig(stiffness_trans_n_per_m=6000.0)
+    with pytest.raises(ValidationError):
+        ImpedanceConfig(stiffness_rot_nm_per_rad=301.0)
+    with pytest.raises(ValidationError):
+        ImpedanceConfig(damping_ratio=0.05)
+    with pytest.raises(ValidationError):
+        ImpedanceConfig(unknown_gain=1.0)
 
-    with pytest.raises(ConfigError):
-        _controller(stiffness_trans_n_per_m=6000.0)
-    with pytest.raises(ConfigError):
-        _controller(stiffness_rot_nm_per_rad=301.0)
-    with pytest.raises(ConfigError):
-        _controller(damping_ratio=0.05)
+
+def test_both_controllers_are_registered():
+    from autobiopsy.components import default_registry
+
+    reg = default_registry()
+    assert {"position", "impedance"} <= set(reg.names("controller"))
+    assert isinstance(reg.create("controller", "impedance", stiffness_trans_n_per_m=900.0),
+                      ImpedanceController)

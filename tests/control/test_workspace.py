@@ -5,10 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from autobiopsy.components import Registry
 from autobiopsy.context import BuildContext, SafetyLimits
 from autobiopsy.model import Box, Pose, ScanPath
+from autobiopsy.plugins.control.impedance import ImpedanceConfig, ImpedanceController
+from autobiopsy.plugins.control.position import PositionConfig, PositionController
 from tests.control.native_arm import NativeImpedanceArm
+
+CONTROLLERS = {"position": PositionController, "impedance": ImpedanceController}
+CONFIGS = {"position": PositionConfig, "impedance": ImpedanceConfig}
 
 SKIN_Z = 0.26
 DOWN = np.diag([1.0, -1.0, -1.0])
@@ -18,8 +22,9 @@ DOWN = np.diag([1.0, -1.0, -1.0])
 def test_workspace_violating_waypoint_is_skipped(name):
     box = Box(lower=[0.35, -0.2, 0.0], upper=[0.60, 0.2, 0.6])
     ctx = BuildContext(slot="controller", safety=SafetyLimits(workspace=box))
-    ctl = Registry().create("controller", name, ctx)
-    arm = NativeImpedanceArm(skin_z=SKIN_Z, position=True)
+    ctl = CONTROLLERS[name](CONFIGS[name](), ctx)
+    start = Pose.from_rt(DOWN, [0.55, 0.0, SKIN_Z + 0.01]).matrix
+    arm = NativeImpedanceArm(skin_z=SKIN_Z, position=True, start=start)
     arm.connect()
     xs = [0.55, 0.56, 0.65, 0.57]  # the third lies beyond the box's x = 0.60
     poses = np.stack([Pose.from_rt(DOWN, [x, 0.0, SKIN_Z]).matrix for x in xs])
