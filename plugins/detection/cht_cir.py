@@ -1,28 +1,41 @@
 """``cht-cir``: Circle Hough Transform + circular-intensity rejection (paper, Section II-D).
 
 A Hough circle of radius r is a lesion only if the mean intensity falls continuously as the
-circle grows, ``I(r + 2δ) < I(r + δ) < I(r)`` (Eq. 4), where ``I(x)`` is the mean of the pixels
-inside the circle of radius x (:mod:`.rings`). Speckle circles have about the same mean
-inside and outside and fail the test half the time per inequality; echo rings (bright
-circumference, ordinary interior) fail it because the ring around the disc is the bright part.
+circle grows, ``I(r + 2δ) < I(r + δ) < I(r)`` (Eq. 4), where ``I(x)`` is the mean echo level
+inside the circle of radius x (:mod:`.rings`, compared in dB). Speckle
+circles have about the same level inside and outside and fail the test about half the time per
+inequality.
 
 Writing ``a1`` for the mean of the ring ``[r, r + δ)`` and ``a2`` for ``[r + δ, r + 2δ)``,
 ``I(r + δ) < I(r)`` holds exactly when ``a1 < I(r)``, and ``I(r + 2δ) < I(r + δ)`` exactly when
 ``a2 < I(r + δ)``. The configurable minimum contrast is a margin on both: each ring must be
-at least ``min_contrast_db`` darker than the disc it surrounds (``min_contrast_db = 0`` is the
-paper's bare test). In hypoechoic mode the same test runs on the inverted signal, i.e. the
+at least ``min_contrast_db`` below the disc it surrounds (``min_contrast_db = 0`` is the
+paper's bare test). In hypoechoic mode the same test runs with the sign flipped, i.e. the
 intensity must rise outward.
 
-The drop must also be continuous from the centre: the inner disc ``d < inner_fraction·r`` must
-not be darker than the rest of the circle by more than ``centre_tolerance_db``. An echo ring
-(bright circumference, ordinary interior) that the Hough step circles at its outer edge has a
-bright disc ``I(r)`` but a dark centre, and fails here.
+Three refinements make the test hold up on simulated frames with speckle, echo clutter and
+acoustic shadows:
 
-The drop must also hold *all around* the circle: the rings are split into ``sectors`` angular
-sectors, and at least ``min_sector_fraction`` of them must each be darker than the disc by
-``sector_contrast_db`` (both rings). A circle sitting on a straight bright/dark boundary (the
-edge of a shadow, of a scan line out of contact, of the imaged sector) passes the whole-ring
-test but fails this one, since only the sectors on the dark side show a drop.
+* **All around** — the drop must hold in (almost) every direction: the circle is split into
+  ``sectors`` angular sectors and, in at least ``min_sector_fraction`` of them, both rings
+  must lie ``sector_contrast_db`` below the wedge of the disc inside them (Eq. 4 per
+  direction). A circle on a straight bright/dark boundary (a shadow edge, scan lines out of
+  contact, the sector border) shows the drop on one side only. Comparing each ring sector with
+  its own wedge keeps attenuating lesions, whose lower half is darker than their top but
+  still brighter than the shadow below. The sectors facing the probe (within ±45° of the
+  image's −y, against the beam) must pass in any case (``require_upbeam``): above a lesion
+  the tissue is untouched by its shadow, while a bright band left between two shadows has no
+  drop there.
+* **From the centre** — the inner disc ``d < inner_fraction·r`` must not be darker than the
+  rest of the circle by more than ``centre_tolerance_db``: an echo ring (bright
+  circumference, ordinary interior) circled at its outer edge fails.
+* **Refined circles** — candidates that pass the whole-ring inequalities with half the margin
+  are re-fitted to the lesion edge found in every direction (:mod:`.refine`), and the test
+  runs on the refined circle: Hough circles on attenuating lesions are often too large or off
+  centre, which both weakens their contrast and misplaces the target. (The pre-screen also
+  keeps the per-frame cost bounded: only those candidates get sector profiles.)
+* **Inside the image** — the disc and rings must lie mostly (``min_valid_fraction``) inside
+  the imaged sector.
 
 Circles that pass and overlap a stronger passing circle (centre inside it) are dropped, so a
 lesion yields one detection per frame.
@@ -33,86 +46,103 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from autobiopsy.plugins.detection.hough import Candidate, CircleDetector, HoughConfig
+from autobiopsy.plugins.detection.hough import (
+    Candidate,
+    CircleDetector,
+    HoughConfig,
+    Prepared,
+    make_candidate,
+)
+from autobiopsy.plugins.detection.refine import refine_circle
 
 
 class ChtCirConfig(HoughConfig):
     """Parameters of ``cht-cir``: the Hough step's (see :class:`HoughConfig`) plus the CIR test.
 
     Attributes:
-        min_contrast_db: margin of the CIR inequalities, dB (grey levels · dynamic_range_db /
-            255): each ring ``[r, r + δ)``, ``[r + δ, r + 2δ)`` must be at least this much
-            darker (hyperechoic) or brighter (hypoechoic) than the disc inside it.
-        min_valid_fraction: share of the rings (and of the disc) that must lie inside the
-            imaged sector; circles straddling the sector border are rejected.
+        min_contrast_db: margin of the CIR inequalities on the whole rings, dB: each ring
+            ``[r, r + δ)``, ``[r + δ, r + 2δ)`` must be at least this much below (hyperechoic)
+            or above (hypoechoic) the disc inside it.
+        min_valid_fraction: share of the disc and of the rings that must lie inside the imaged
+            sector.
         inner_fraction: radius of the inner disc of the centre test, as a share of r (0: no
             centre test).
-        centre_tolerance_db: how much darker than the ring ``[inner_fraction·r, r)`` the
-            inner disc may be, dB.
+        centre_tolerance_db: how much darker than the ring ``[inner_fraction·r, r)`` the inner
+            disc may be, dB.
         sectors: angular sectors of the all-around test (1: whole rings only).
         min_sector_fraction: share of the sectors that must show the drop.
-        sector_contrast_db: margin each passing sector's rings must be below the discs, dB.
+        sector_contrast_db: margin of the per-sector inequalities, dB.
+        require_upbeam: the sectors facing the probe (−y ± 45°) must pass.
+        refine: re-fit candidates to the lesion edge before the test (:mod:`.refine`).
+        refine_directions: edge directions sampled by the refinement.
         suppress_overlaps: drop a passing circle whose centre lies inside a stronger one.
     """
 
-    min_contrast_db: float = Field(default=2.0, ge=0.0)
+    min_contrast_db: float = Field(default=2.5, ge=0.0)
     min_valid_fraction: float = Field(default=0.7, ge=0.0, le=1.0)
     inner_fraction: float = Field(default=0.5, ge=0.0, lt=1.0)
     centre_tolerance_db: float = Field(default=1.0, ge=0.0)
     sectors: int = Field(default=8, ge=1, le=64)
     min_sector_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
-    sector_contrast_db: float = Field(default=0.5, ge=0.0)
+    sector_contrast_db: float = Field(default=1.5, ge=0.0)
+    require_upbeam: bool = True
+    refine: bool = True
+    refine_directions: int = Field(default=16, ge=6, le=64)
     suppress_overlaps: bool = True
 
 
-def cir_margins(c: Candidate, delta: float) -> tuple[float, float]:
-    """``(I(r) − a1, I(r + δ) − a2)`` in grey levels (NaN where a ring has no valid pixel)."""
+def cir_margins(prep: Prepared, c: Candidate, delta: float) -> tuple[float, float]:
+    """``(I(r) − a1, I(r + δ) − a2)`` in signed dB (NaN where a ring has no valid pixel)."""
     p = c.profile
-    return (p.disc_mean(c.r) - p.annulus_mean(c.r, c.r + delta),
-            p.disc_mean(c.r + delta) - p.annulus_mean(c.r + delta, c.r + 2.0 * delta))
+    return (float(prep.db(p.disc_mean(c.r)) - prep.db(p.annulus_mean(c.r, c.r + delta))),
+            float(prep.db(p.disc_mean(c.r + delta))
+                  - prep.db(p.annulus_mean(c.r + delta, c.r + 2.0 * delta))))
 
 
-def sector_passes(c: Candidate, delta: float, margin_grey: float,
+def sector_passes(prep: Prepared, c: Candidate, delta: float, margin_db: float,
                   min_valid_fraction: float) -> np.ndarray:
-    """(S,) bool: sectors whose rings ``[r, r + δ)`` and ``[r + δ, r + 2δ)`` are both at least
-    ``margin_grey`` below the discs ``I(r)`` and ``I(r + δ)`` and mostly valid."""
+    """(S,) bool: sectors whose rings ``[r, r + δ)`` and ``[r + δ, r + 2δ)`` lie at least
+    ``margin_db`` below the wedges ``d < r`` and ``d < r + δ`` of the same sector and are mostly
+    valid."""
     p = c.profile
-    a1 = p.sector_annulus_means(c.r, c.r + delta)
-    a2 = p.sector_annulus_means(c.r + delta, c.r + 2.0 * delta)
+    w0 = prep.db(p.sector_means(0.0, c.r))
+    w1 = prep.db(p.sector_means(0.0, c.r + delta))
+    a1 = prep.db(p.sector_means(c.r, c.r + delta))
+    a2 = prep.db(p.sector_means(c.r + delta, c.r + 2.0 * delta))
     ok = p.sector_valid_fractions(c.r, c.r + 2.0 * delta) >= min_valid_fraction
     with np.errstate(invalid="ignore"):
-        ok &= (p.disc_mean(c.r) - a1 >= margin_grey) & (p.disc_mean(c.r + delta) - a2
-                                                         >= margin_grey)
+        ok &= (w0 - a1 >= margin_db) & (w1 - a2 >= margin_db)
     return ok
 
 
-def passes_cir(c: Candidate, delta: float, min_contrast_grey: float,
-               min_valid_fraction: float, min_sector_fraction: float = 0.0,
-               sector_margin_grey: float = 0.0, inner_fraction: float = 0.0,
-               centre_tolerance_grey: float = 0.0) -> bool:
-    """The CIR test with margin ``min_contrast_grey`` (grey levels, > 0 strictly) on the whole
-    rings, the centre test if ``inner_fraction > 0`` and, if ``min_sector_fraction > 0``, the
-    all-around test on the profile's sectors."""
+def passes_cir(prep: Prepared, c: Candidate, delta: float, cfg: ChtCirConfig) -> bool:
+    """The whole CIR test of :mod:`this module <autobiopsy.plugins.detection.cht_cir>`."""
     p = c.profile
-    if p.valid_fraction(0.0, c.r) < min_valid_fraction:
+    if p.valid_fraction(0.0, c.r) < cfg.min_valid_fraction:
         return False
-    if p.valid_fraction(c.r, c.r + 2.0 * delta) < min_valid_fraction:
+    if p.valid_fraction(c.r, c.r + 2.0 * delta) < cfg.min_valid_fraction:
         return False
-    m1, m2 = cir_margins(c, delta)
-    if not (np.isfinite(m1) and np.isfinite(m2)):
+    m1, m2 = cir_margins(prep, c, delta)
+    margin = max(cfg.min_contrast_db, 1e-9)
+    if not (m1 >= margin and m2 >= margin):  # NaN fails too
         return False
-    margin = max(min_contrast_grey, 1e-9)
-    if not (m1 >= margin and m2 >= margin):
-        return False
-    if inner_fraction > 0:
-        inner = p.disc_mean(inner_fraction * c.r)
-        rim = p.annulus_mean(inner_fraction * c.r, c.r)
-        if not inner >= rim - centre_tolerance_grey:  # NaN fails too
+    if cfg.inner_fraction > 0:
+        inner = prep.db(p.disc_mean(cfg.inner_fraction * c.r))
+        rim = prep.db(p.annulus_mean(cfg.inner_fraction * c.r, c.r))
+        if not inner >= rim - cfg.centre_tolerance_db:
             return False
-    if min_sector_fraction <= 0 or p.n_sectors == 1:
+    if cfg.min_sector_fraction <= 0 or p.n_sectors == 1:
         return True
-    passed = sector_passes(c, delta, sector_margin_grey, min_valid_fraction)
-    return bool(passed.sum() >= min_sector_fraction * p.n_sectors - 1e-9)
+    passed = sector_passes(prep, c, delta, cfg.sector_contrast_db, cfg.min_valid_fraction)
+    if cfg.require_upbeam and not passed[upbeam_sectors(p.n_sectors)].all():
+        return False
+    return bool(passed.sum() >= cfg.min_sector_fraction * p.n_sectors - 1e-9)
+
+
+def upbeam_sectors(n_sectors: int) -> np.ndarray:
+    """Indices of the sectors whose middle lies within 45° of −y (towards the probe)."""
+    mids = -np.pi + (np.arange(n_sectors) + 0.5) * (2.0 * np.pi / n_sectors)
+    return np.flatnonzero(np.abs(mids + np.pi / 2.0) <= np.pi / 4.0 + 1e-9)
 
 
 def suppress_overlaps(kept: list[Candidate], strength: list[float]) -> list[Candidate]:
@@ -131,18 +161,27 @@ class ChtCirDetector(CircleDetector):
 
     config: ChtCirConfig
 
-    def _sectors(self) -> int:
-        return self.config.sectors
-
-    def _keep(self, candidates: list[Candidate], delta: float) -> list[Candidate]:
+    def _keep(self, prep: Prepared, candidates: list[Candidate],
+              delta: float) -> list[Candidate]:
         cfg = self.config
-        grey_per_db = 255.0 / cfg.dynamic_range_db
-        kept = [c for c in candidates
-                if passes_cir(c, delta, cfg.min_contrast_db * grey_per_db,
-                              cfg.min_valid_fraction, cfg.min_sector_fraction,
-                              cfg.sector_contrast_db * grey_per_db, cfg.inner_fraction,
-                              cfg.centre_tolerance_db * grey_per_db)]
+        kept = []
+        for c in candidates:
+            m1, m2 = cir_margins(prep, c, delta)
+            if not (m1 >= 0.5 * cfg.min_contrast_db and m2 >= 0.5 * cfg.min_contrast_db):
+                continue  # pre-screen on the whole rings (NaN fails too)
+            c2 = self._refined(prep, c, delta)
+            if passes_cir(prep, c2, delta, cfg):
+                kept.append(c2)
         if cfg.suppress_overlaps and len(kept) > 1:
-            strength = [min(cir_margins(c, delta)) for c in kept]
-            kept = suppress_overlaps(kept, strength)
+            kept = suppress_overlaps(kept, [min(cir_margins(prep, c, delta)) for c in kept])
         return kept
+
+    def _refined(self, prep: Prepared, c: Candidate, delta: float) -> Candidate:
+        """``c`` re-fitted to the lesion edge (if enabled and plausible), with sector
+        profiles."""
+        cfg = self.config
+        fit = (refine_circle(prep.level, prep.valid, c.x, c.y, c.r, prep.sign,
+                             cfg.refine_directions, r_max=cfg.max_radius_px / prep.scale)
+               if cfg.refine else None)
+        x, y, r = fit if fit is not None else (c.x, c.y, c.r)
+        return make_candidate(prep, x, y, r, delta, cfg.sectors)

@@ -10,7 +10,12 @@ Pipeline per frame (Section II-D of the paper):
 3. **Polarity**: for hypoechoic (dark) lesions the signal is the inverted image, so "inside
    brighter than outside" always means "lesion-like".
 4. **Circle Hough Transform**: ``cv2.HoughCircles`` on the denoised signal.
-5. **Target pixels**: every frame pixel inside an accepted circle whose denoised signal
+5. **Radial profiles** of every candidate (:mod:`.rings`), by default on the denoised signal
+   itself (``profile_domain: smoothed``), or on the unblurred downsampled image as grey levels
+   (``db``) or as echo power (``power``: grey levels mapped back through the log compression,
+   the maximum-likelihood echo level under fully developed speckle). Means are compared in dB,
+   with the sign flipped in hypoechoic mode.
+6. **Target pixels**: every frame pixel inside an accepted circle whose denoised signal
    exceeds the threshold ``I0`` (Section II-D) — these are lifted to 3-D later.
 
 The ``hough`` detector returns every Hough circle (the comparison baseline); ``cht-cir``
@@ -23,6 +28,7 @@ levels of the 8-bit log-compressed image, and ``dynamic_range_db`` converts grey
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import cv2
@@ -64,6 +70,8 @@ class HoughConfig(BaseModel):
             (hyperechoic) or darker (hypoechoic) than this. None: adaptive, halfway between the
             circle's mean and its surround ring's mean.
         pixel_stride: keep every ``pixel_stride``-th target pixel along x and y (1: all).
+        profile_domain: what the radial profiles average: the denoised signal (``smoothed``),
+            unblurred grey levels (``db``) or unblurred echo power (``power``).
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -78,11 +86,12 @@ class HoughConfig(BaseModel):
     param2: float = Field(default=10.0, gt=0.0)
     min_radius_px: float = Field(default=10.0, ge=2.0)
     max_radius_px: float = Field(default=60.0, gt=0.0)
-    max_candidates: int = Field(default=40, ge=1)
+    max_candidates: int = Field(default=15, ge=1)
     delta_px: float = Field(default=8.0, gt=0.0)
     dynamic_range_db: float = Field(default=50.0, gt=0.0)
     i0: float | None = Field(default=None, ge=0.0, le=255.0)
     pixel_stride: int = Field(default=1, ge=1)
+    profile_domain: Literal["smoothed", "db", "power"] = "smoothed"
 
     @model_validator(mode="after")
     def _ranges(self) -> HoughConfig:
@@ -99,15 +108,33 @@ class Prepared:
 
     Attributes:
         signal: (h, w) uint8 denoised signal (inverted for hypoechoic polarity).
+        level: (h, w) level per working pixel the profiles average: the denoised grey levels
+            before the polarity flip (``domain == "smoothed"``), unblurred grey levels
+            (``"db"``) or unblurred echo power, grey g ↦ 10^(g·DR/2550) (``"power"``).
         valid: (h, w) bool, pixels inside the imaged sector.
         scale: working-to-frame pixel factor (``downsample``).
         frame_shape: (H, W) of the frame.
+        sign: +1 hyperechoic, −1 hypoechoic (multiplies dB differences).
+        db_per_grey: dB per grey level (``dynamic_range_db / 255``).
+        domain: what :attr:`level` holds.
     """
 
     signal: NDArray[np.uint8]
+    level: NDArray[np.generic]
     valid: NDArray[np.bool_]
     scale: int
     frame_shape: tuple[int, int]
+    sign: float = 1.0
+    db_per_grey: float = 50.0 / 255.0
+    domain: str = "db"
+
+    def db(self, level: float | NDArray[np.floating]) -> NDArray[np.float64]:
+        """Signed dB of profile means of :attr:`level` (NaN stays NaN)."""
+        p = np.asarray(level, dtype=np.float64)
+        if self.domain != "power":
+            return self.sign * self.db_per_grey * p
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self.sign * 10.0 * np.log10(np.maximum(p, 1e-30))
 
     def to_frame(self, x: float, y: float) -> tuple[float, float]:
         """Working-resolution pixel (x, y) to frame pixel coordinates."""
@@ -178,10 +205,22 @@ def smooth(image: NDArray[np.uint8], sigma_px: float) -> NDArray[np.uint8]:
     return np.asarray(cv2.resize(tiny, (w, h), interpolation=cv2.INTER_LINEAR), np.uint8)
 
 
+@lru_cache(maxsize=16)
+def _power_lut(dynamic_range_db: float) -> NDArray[np.float32]:
+    return np.power(10.0, np.arange(256) * (dynamic_range_db / 2550.0)).astype(np.float32)
+
+
 def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
-    """Steps 1–3 of the pipeline: valid region, denoising, polarity."""
+    """Steps 1–3 of the pipeline (valid region, denoising, polarity) and the profile level."""
     h, w = image.shape
     s = cfg.downsample
+    level: NDArray[np.generic] | None = None
+    if cfg.profile_domain != "smoothed":
+        full = (_power_lut(cfg.dynamic_range_db)[image] if cfg.profile_domain == "power"
+                else image.astype(np.float32))
+        level = np.asarray(full if s == 1 else
+                           cv2.resize(full, (w // s, h // s), interpolation=cv2.INTER_AREA),
+                           np.float32)
     small: NDArray[np.uint8] = (
         image if s == 1 else np.asarray(cv2.resize(image, (w // s, h // s),
                                                    interpolation=cv2.INTER_AREA), np.uint8))
@@ -191,9 +230,15 @@ def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
         fill = float(small[valid].mean()) if valid.any() else 0.0
         work[~valid] = round(fill)
     work = smooth(work, cfg.blur_sigma_px / s)
+    if level is None:
+        level = work
+    sign = 1.0
     if cfg.polarity == "hypoechoic":
         work = np.subtract(255, work, dtype=np.uint8)
-    return Prepared(signal=work, valid=valid, scale=s, frame_shape=(h, w))
+        sign = -1.0
+    return Prepared(signal=work, level=level, valid=valid, scale=s, frame_shape=(h, w),
+                    sign=sign, db_per_grey=cfg.dynamic_range_db / 255.0,
+                    domain=cfg.profile_domain)
 
 
 def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> list[Candidate]:
@@ -209,23 +254,42 @@ def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> li
     if circles is None:
         return []
     delta = cfg.delta_px / s
-    out: list[Candidate] = []
-    for x, y, r in circles[0, : cfg.max_candidates, :3]:
-        reach = float(r) + 2.0 * delta
-        profile = radial_profile(prep.signal, prep.valid, (float(x), float(y)), reach,
-                                 n_sectors)
-        out.append(Candidate(float(x), float(y), float(r), profile))
-    return out
+    return [make_candidate(prep, float(x), float(y), float(r), delta, n_sectors)
+            for x, y, r in circles[0, : cfg.max_candidates, :3]]
 
 
-def contrast_grey(c: Candidate, delta: float) -> float:
-    """Mean of the circle minus mean of its surround ring ``[r + δ, r + 2δ)``, grey levels
-    (signal polarity: positive means lesion-like)."""
+def make_candidate(prep: Prepared, x: float, y: float, r: float, delta: float,
+                   n_sectors: int = 1) -> Candidate:
+    """A candidate circle (working pixels) with its profile out to ``r + 2δ``."""
+    profile = radial_profile(prep.level, prep.valid, (x, y), r + 2.0 * delta, n_sectors)
+    return Candidate(x, y, r, profile)
+
+
+def contrast_db(prep: Prepared, c: Candidate, delta: float) -> float:
+    """Echo level of the circle minus that of its surround ring ``[r + δ, r + 2δ)``, dB
+    (signed by polarity: positive means lesion-like; NaN without valid pixels)."""
     inner = c.profile.disc_mean(c.r)
     outer = c.profile.annulus_mean(c.r + delta, c.r + 2.0 * delta)
-    if not (np.isfinite(inner) and np.isfinite(outer)):
-        return float("-inf")
-    return inner - outer
+    return float(prep.db(inner) - prep.db(outer))
+
+
+def adaptive_threshold(prep: Prepared, c: Candidate, delta: float) -> float:
+    """Adaptive I0 on the denoised signal: halfway between its mean inside the circle and in
+    the surround ring ``[r + δ, r + 2δ)`` (255, i.e. no pixel, if either is empty)."""
+    h, w = prep.signal.shape
+    reach = c.r + 2.0 * delta
+    x0, x1 = max(int(c.x - reach), 0), min(int(np.ceil(c.x + reach)) + 1, w)
+    y0, y1 = max(int(c.y - reach), 0), min(int(np.ceil(c.y + reach)) + 1, h)
+    if x1 <= x0 or y1 <= y0:
+        return 255.0
+    d2 = ((np.arange(x0, x1) - c.x)[None, :] ** 2 + (np.arange(y0, y1) - c.y)[:, None] ** 2)
+    sig = prep.signal[y0:y1, x0:x1]
+    ok = prep.valid[y0:y1, x0:x1]
+    inner = sig[ok & (d2 < c.r**2)]
+    ring = sig[ok & (d2 >= (c.r + delta) ** 2) & (d2 < reach**2)]
+    if inner.size == 0 or ring.size == 0:
+        return 255.0
+    return 0.5 * (float(inner.mean()) + float(ring.mean()))
 
 
 def score_from_contrast(contrast_db: float) -> float:
@@ -264,11 +328,8 @@ class CircleDetector(LesionDetector):
 
     config: HoughConfig
 
-    def _sectors(self) -> int:
-        """Angular sectors the candidates' profiles need (default: whole rings)."""
-        return 1
-
-    def _keep(self, candidates: list[Candidate], delta: float) -> list[Candidate]:
+    def _keep(self, prep: Prepared, candidates: list[Candidate],
+              delta: float) -> list[Candidate]:
         """Candidates to report (default: all)."""
         return candidates
 
@@ -282,23 +343,18 @@ class CircleDetector(LesionDetector):
         image = _check_frame(frame)
         prep = prepare(image, cfg)
         delta = cfg.delta_px / prep.scale
-        kept = self._keep(hough_candidates(prep, cfg, self._sectors()), delta)
-        db_per_grey = cfg.dynamic_range_db / 255.0
+        kept = self._keep(prep, hough_candidates(prep, cfg), delta)
         out: list[Detection] = []
         for c in kept:
-            contrast = contrast_grey(c, delta)
             if cfg.i0 is None:
-                outer = c.profile.annulus_mean(c.r + delta, c.r + 2.0 * delta)
-                inner = c.profile.disc_mean(c.r)
-                threshold = (0.5 * (inner + outer) if np.isfinite(inner) and np.isfinite(outer)
-                             else 255.0)
+                threshold = adaptive_threshold(prep, c, delta)
             else:
                 threshold = cfg.i0 if cfg.polarity == "hyperechoic" else 255.0 - cfg.i0
             cx, cy = prep.to_frame(c.x, c.y)
             radius = c.r * prep.scale
             pixels = target_pixels(prep, (cx, cy), radius, threshold, cfg.pixel_stride)
             out.append(Detection(center_px=np.array([cx, cy]), radius_px=radius,
-                                 score=score_from_contrast(contrast * db_per_grey),
+                                 score=score_from_contrast(contrast_db(prep, c, delta)),
                                  pixels=pixels, frame_index=frame.index))
         out.sort(key=lambda d: -d.score)
         return out

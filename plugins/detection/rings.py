@@ -3,8 +3,9 @@
 ``I(x)`` is the mean intensity of the (valid) pixels inside the circle of radius ``x`` around a
 candidate centre (Section II-D: "the average intensity of the pixels in the circle of radius
 x"). One histogram over (distance to the centre, angular sector) gives every disc mean and
-every annulus mean — whole or per sector — at once, so the profile costs one pass over a
-small patch per candidate.
+every annulus mean — whole or per sector — at once, so the profile costs a few ``bincount``
+passes over a small patch per candidate. The patch geometry (bin of every pixel) depends only
+on the reach and on the sub-pixel part of the centre, so it is cached.
 
 All quantities are in pixels of the image the profile is computed on.
 """
@@ -12,6 +13,7 @@ All quantities are in pixels of the image the profile is computed on.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +22,8 @@ FloatArray = NDArray[np.float64]
 
 BIN_PX = 0.5
 """Width of one radial histogram bin, pixels."""
+CENTRE_STEP_PX = 0.25
+"""Candidate centres are rounded to this sub-pixel step (so patch geometries can be cached)."""
 
 
 @dataclass(frozen=True)
@@ -28,7 +32,7 @@ class RadialProfile:
 
     Column k covers the pixels whose distance d to the centre is below ``k·BIN_PX`` (column 0
     is empty), so any disc or annulus is a difference of two columns; row s is angular sector s
-    of ``n_sectors`` equal sectors (angle measured from +x towards +y).
+    of ``n_sectors`` equal sectors (angle measured from +x towards +y, starting at −π).
 
     Attributes:
         sums: (S, K + 1) sums of the intensities of the valid pixels.
@@ -74,8 +78,9 @@ class RadialProfile:
         total = t[k] - t[i]
         return (c[k] - c[i]) / total if total > 0 else 0.0
 
-    def sector_annulus_means(self, inner_px: float, outer_px: float) -> FloatArray:
-        """(S,) mean of the valid pixels with inner ≤ d < outer in each sector (NaN if none)."""
+    def sector_means(self, inner_px: float, outer_px: float) -> FloatArray:
+        """(S,) mean of the valid pixels with inner ≤ d < outer in each sector (NaN if none);
+        ``inner_px = 0`` gives the wedge (disc sector) means."""
         i, k = self._index(inner_px), self._index(outer_px)
         n = self.counts[:, k] - self.counts[:, i]
         s = self.sums[:, k] - self.sums[:, i]
@@ -89,8 +94,40 @@ class RadialProfile:
         return np.divide(c, t, out=np.zeros(len(t)), where=t > 0)
 
 
+@dataclass(frozen=True)
+class _Geometry:
+    bins: NDArray[np.intp]  # (P, P) flat bin of each patch pixel
+    totals: FloatArray  # (S, K) pixels per bin
+    size: int  # number of flat bins (S · (K + 1))
+    nbins: int  # K
+
+
+@lru_cache(maxsize=4096)
+def _geometry(reach: int, fx: float, fy: float, nbins: int, n_sectors: int) -> _Geometry:
+    """Bins of a (2·reach + 1)² patch whose centre pixel is offset by (fx, fy) from the circle
+    centre."""
+    offs = np.arange(-reach, reach + 1, dtype=np.float64)
+    xs, ys = offs - fx, offs - fy
+    dist = np.sqrt(ys[:, None] ** 2 + xs[None, :] ** 2)
+    bins = np.minimum((dist / BIN_PX).astype(np.intp), nbins)  # nbins = beyond reach
+    if n_sectors > 1:
+        angle = np.arctan2(ys[:, None], xs[None, :])  # (-pi, pi]
+        sector = ((angle + np.pi) * (n_sectors / (2.0 * np.pi))).astype(np.intp)
+        bins = bins + np.minimum(sector, n_sectors - 1) * (nbins + 1)
+    size = n_sectors * (nbins + 1)
+    totals = np.bincount(bins.ravel(), minlength=size).reshape(n_sectors, nbins + 1)
+    bins.setflags(write=False)
+    return _Geometry(bins, totals[:, :nbins].astype(np.float64), size, nbins)
+
+
+def _cumulative(a: FloatArray) -> FloatArray:
+    out = np.zeros((a.shape[0], a.shape[1] + 1))
+    np.cumsum(a, axis=1, out=out[:, 1:])
+    return out
+
+
 def radial_profile(
-    image: NDArray[np.floating] | NDArray[np.integer],
+    image: NDArray[np.generic],
     valid: NDArray[np.bool_],
     center_xy: tuple[float, float],
     max_radius_px: float,
@@ -101,7 +138,8 @@ def radial_profile(
     Args:
         image: (H, W) intensities.
         valid: (H, W) mask of the pixels that carry signal (inside the imaged sector).
-        center_xy: centre (x, y) in pixels (pixel centres at integer coordinates).
+        center_xy: centre (x, y) in pixels (pixel centres at integer coordinates), rounded to
+            :data:`CENTRE_STEP_PX`.
         max_radius_px: outermost radius of interest, pixels.
         n_sectors: number of equal angular sectors (1: whole rings only).
 
@@ -111,40 +149,28 @@ def radial_profile(
     if n_sectors < 1:
         raise ValueError("n_sectors must be at least 1")
     h, w = image.shape
-    cx, cy = float(center_xy[0]), float(center_xy[1])
+    q = 1.0 / CENTRE_STEP_PX
+    cx, cy = round(float(center_xy[0]) * q) / q, round(float(center_xy[1]) * q) / q
+    ix, iy = round(cx), round(cy)
     reach = int(np.ceil(max_radius_px)) + 1
-    x0, x1 = int(np.floor(cx)) - reach, int(np.ceil(cx)) + reach + 1
-    y0, y1 = int(np.floor(cy)) - reach, int(np.ceil(cy)) + reach + 1
-    xs = np.arange(x0, x1, dtype=np.float64) - cx
-    ys = np.arange(y0, y1, dtype=np.float64) - cy
-    dist = np.sqrt(ys[:, None] ** 2 + xs[None, :] ** 2)
     nbins = int(np.ceil(max_radius_px / BIN_PX)) + 1
-    # Flat bin = sector · (nbins + 1) + ring; ring nbins collects everything beyond reach.
-    bins = np.minimum((dist / BIN_PX).astype(np.int64), nbins)
-    if n_sectors > 1:
-        angle = np.arctan2(ys[:, None], xs[None, :])  # (-pi, pi]
-        sector = ((angle + np.pi) * (n_sectors / (2.0 * np.pi))).astype(np.int64)
-        bins = bins + np.minimum(sector, n_sectors - 1) * (nbins + 1)
-    size = n_sectors * (nbins + 1)
+    geo = _geometry(reach, cx - ix, cy - iy, nbins, n_sectors)
+    x0, y0 = ix - reach, iy - reach
+    cx0, cx1 = max(x0, 0), min(ix + reach + 1, w)
+    cy0, cy1 = max(y0, 0), min(iy + reach + 1, h)
     shape = (n_sectors, nbins + 1)
-    totals = np.bincount(bins.ravel(), minlength=size).reshape(shape)[:, :nbins]
-    cx0, cx1 = max(x0, 0), min(x1, w)
-    cy0, cy1 = max(y0, 0), min(y1, h)
     if cx1 <= cx0 or cy1 <= cy0:
-        sums = np.zeros((n_sectors, nbins))
-        counts = np.zeros((n_sectors, nbins))
+        zeros = np.zeros((n_sectors, nbins))
+        return RadialProfile(_cumulative(zeros), _cumulative(zeros), _cumulative(geo.totals))
+    sub_bins = geo.bins[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
+    sub_valid = valid[cy0:cy1, cx0:cx1]
+    patch = image[cy0:cy1, cx0:cx1]
+    if sub_valid.all():
+        sel, vals = sub_bins.ravel(), patch.ravel()
     else:
-        sub_bins = bins[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
-        sub_valid = valid[cy0:cy1, cx0:cx1]
-        sel = sub_bins[sub_valid]
-        vals = image[cy0:cy1, cx0:cx1][sub_valid].astype(np.float64)
-        sums = np.bincount(sel, weights=vals, minlength=size).reshape(shape)[:, :nbins].astype(
-            np.float64)
-        counts = np.bincount(sel, minlength=size).reshape(shape)[:, :nbins].astype(np.float64)
-
-    def cumulative(a: NDArray[np.floating] | NDArray[np.integer]) -> FloatArray:
-        out = np.zeros((n_sectors, nbins + 1))
-        np.cumsum(a, axis=1, out=out[:, 1:])
-        return out
-
-    return RadialProfile(cumulative(sums), cumulative(counts), cumulative(totals))
+        sel, vals = sub_bins[sub_valid], patch[sub_valid]
+    sums = np.bincount(sel, weights=vals, minlength=geo.size).reshape(shape)[:, :nbins]
+    counts = np.bincount(sel, minlength=geo.size).reshape(shape)[:, :nbins]
+    return RadialProfile(_cumulative(sums.astype(np.float64)),
+                         _cumulative(counts.astype(np.float64)),
+                         _cumulative(geo.totals))

@@ -1,0 +1,289 @@
+"""Detection quality and speed: ``hough`` (Circle Hough Transform alone) vs ``cht-cir``
+(Hough + circular-intensity rejection) on simulated B-mode frames with known lesions.
+
+Frames are rendered by the simulated scanner (``BModeSimulator``) from the simulated phantom
+(``Phantom``: mannequin, agar block, foam targets) with the probe pressed 6 mm into the skin,
+along the local skin normal, at seeded positions over the agar block and yaws within ±10°.
+The phantom holds four lesions of one diameter (5, 10, 15 or 20 mm) in two rows, so a frame
+shows 0, 1 or 2 of them; poses are drawn until a third of the frames has each count. Tissue is
+rigid here (no probe compression): the benchmark measures the image-side detection.
+
+Ground truth (evaluation only) comes from the phantom's lesion list: a lesion is *present* in
+a frame if the image plane passes within half a radius of its centre (cross-section ≥ 0.87 r)
+and its cross-section circle lies inside the imaged sector; it is *partial* if the plane cuts
+it otherwise (detections of partial lesions count neither way). A detection is a true
+positive if its centre lies within ``0.5·rc + 1 mm`` of a present lesion's cross-section centre
+(rc: cross-section radius; greedy nearest matching), else a false positive.
+
+Noise levels (the error model's ultrasound terms): ``none`` (the perfect model: no speckle,
+noise or clutter), ``default`` (speckle, −45 dB electronic noise, echo clutter 1) and ``high``
+(speckle, −35 dB, clutter 2.5).
+
+Run:  .venv/bin/python benchmarks/detection.py [--frames 60] [--json out.json] [--tiny]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import autobiopsy
+from autobiopsy import transforms as tf
+from autobiopsy.hardware.sim.error_model import UltrasoundNoise
+from autobiopsy.hardware.sim.phantom import Phantom, PhantomConfig
+from autobiopsy.hardware.sim.ultrasound_model import BModeSimulator
+from autobiopsy.model import Pose, UltrasoundFrame
+
+NOISE_LEVELS: dict[str, UltrasoundNoise] = {
+    "none": UltrasoundNoise(speckle=False, electronic_noise_db=None, echo_clutter=0.0),
+    "default": UltrasoundNoise(),
+    "high": UltrasoundNoise(speckle=True, electronic_noise_db=-35.0, echo_clutter=2.5),
+}
+SIZES_MM = (5.0, 10.0, 15.0, 20.0)
+DETECTORS = ("hough", "cht-cir")
+INDENT_M = 0.006
+# Two rows of two lesions: (dx, dy, depth) from the agar centre, metres.
+LAYOUT = [(-0.020, -0.022, 0.040), (0.020, -0.022, 0.062),
+          (-0.020, 0.022, 0.066), (0.020, 0.022, 0.046)]
+
+
+@dataclass(frozen=True)
+class Truth:
+    """One lesion's cross-section in a frame, pixels."""
+
+    x: float
+    y: float
+    r: float
+    present: bool
+
+
+@dataclass(frozen=True)
+class Sample:
+    frame: UltrasoundFrame
+    truth: list[Truth]
+
+    @property
+    def present(self) -> int:
+        return sum(t.present for t in self.truth)
+
+
+def make_phantom(diameter_mm: float, seed: int) -> Phantom:
+    """The default phantom with the benchmark's four lesions of one diameter."""
+    cfg = PhantomConfig(lesion_offsets_m=LAYOUT,
+                        lesion_diameters_m=[diameter_mm / 1000.0] * len(LAYOUT))
+    return Phantom(cfg, seed=seed)
+
+
+def probe_pose(phantom: Phantom, x: float, y: float, yaw: float) -> np.ndarray:
+    """``T_B^U``: probe face pressed ``INDENT_M`` into the skin at (x, y), z along the inward
+    normal, image plane yawed by ``yaw`` about it."""
+    xy = np.array([[x, y]])
+    h = float(phantom.skin_height(xy)[0])
+    n = phantom.skin_normal(xy)[0]
+    R = tf.look_rotation(-n) @ tf.rotz(yaw)
+    return tf.make(R, np.array([x, y, h]) - INDENT_M * n)
+
+
+def truths(phantom: Phantom, sim: BModeSimulator, T_B_U: np.ndarray) -> list[Truth]:
+    """Cross-sections of the phantom's lesions in the frame at ``T_B_U`` (evaluation only)."""
+    T_U_B = tf.inverse(T_B_U)
+    half_slice = sim.probe.elevation_thickness_m / 2.0
+    h, w = sim.shape
+    out = []
+    for les in phantom.lesions:
+        c = tf.apply(T_U_B, les.center)
+        R = les.radius_m
+        if abs(c[1]) >= R + half_slice:
+            continue
+        rc = float(np.sqrt(max(R * R - c[1] ** 2, 0.0)))
+        px = sim.pixel_of_u(c)[0]
+        rpx = rc * 1000.0 / sim.spacing_mm[0]
+        ang = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+        ring = np.column_stack([px[0] + rpx * np.cos(ang), px[1] + rpx * np.sin(ang)])
+        ij = np.round(ring).astype(int)
+        inside = bool(np.all((ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0)
+                             & (ij[:, 1] < h)))
+        if inside:
+            inside = bool(np.all(sim.sector_mask[ij[:, 1], ij[:, 0]]))
+        out.append(Truth(float(px[0]), float(px[1]), rpx,
+                         present=inside and abs(c[1]) <= 0.5 * R))
+    return out
+
+
+def sample_poses(phantom: Phantom, sim: BModeSimulator, n: int,
+                 rng: np.random.Generator) -> list[np.ndarray]:
+    """``n`` probe poses over the agar block, about a third showing 0, 1 and 2 lesions."""
+    cfg = phantom.config
+    centre = np.asarray(cfg.center_xy_m) + np.asarray(cfg.agar_center_m)
+    quota = [n - 2 * (n // 3), n // 3, n // 3]  # frames with 0, 1, 2 present lesions
+    poses: list[np.ndarray] = []
+    for _ in range(200 * n):
+        if len(poses) >= n:
+            break
+        x = centre[0] + rng.uniform(-0.03, 0.03)
+        y = centre[1] + rng.uniform(-0.045, 0.045)
+        T = probe_pose(phantom, x, y, rng.uniform(-np.deg2rad(10), np.deg2rad(10)))
+        k = min(sum(t.present for t in truths(phantom, sim, T)), 2)
+        if quota[k] > 0:
+            quota[k] -= 1
+            poses.append(T)
+    return poses
+
+
+def render(phantom: Phantom, sim: BModeSimulator, poses: list[np.ndarray]) -> list[Sample]:
+    out = []
+    for i, T in enumerate(poses):
+        img = sim.render(phantom.tissue, T)
+        frame = UltrasoundFrame(image=img, spacing_mm=sim.spacing_mm, index=i,
+                                probe_pose=Pose(matrix=T, parent="B", child="U"))
+        out.append(Sample(frame, truths(phantom, sim, T)))
+    return out
+
+
+def score(detector: Any, samples: list[Sample], spacing_mm: float) -> dict[str, Any]:
+    """Precision, recall, centre error (mm) and time per frame (ms) of ``detector``."""
+    tp = fp = fn = 0
+    errors: list[float] = []
+    times: list[float] = []
+    for s in samples:
+        t0 = time.perf_counter()
+        dets = detector.detect(s.frame)
+        times.append(time.perf_counter() - t0)
+        present = [t for t in s.truth if t.present]
+        partial = [t for t in s.truth if not t.present]
+        used: set[int] = set()
+        for d in dets:
+            cx, cy = float(d.center_px[0]), float(d.center_px[1])
+            best, best_e = -1, np.inf
+            for j, t in enumerate(present):
+                e = float(np.hypot(cx - t.x, cy - t.y))
+                if j not in used and e <= 0.5 * t.r + 1.0 / spacing_mm and e < best_e:
+                    best, best_e = j, e
+            if best >= 0:
+                used.add(best)
+                tp += 1
+                errors.append(best_e * spacing_mm)
+            elif not any(np.hypot(cx - t.x, cy - t.y) <= t.r + 1.0 / spacing_mm
+                         for t in partial):
+                fp += 1
+        fn += len(present) - len(used)
+    return {
+        "frames": len(samples),
+        "lesions": tp + fn,
+        "tp": tp, "fp": fp, "fn": fn,
+        "precision": tp / (tp + fp) if tp + fp else 1.0,
+        "recall": tp / (tp + fn) if tp + fn else 1.0,
+        "fp_per_frame": fp / max(len(samples), 1),
+        "centre_error_mm_mean": float(np.mean(errors)) if errors else None,
+        "centre_error_mm_median": float(np.median(errors)) if errors else None,
+        "ms_median": float(np.median(times) * 1e3) if times else None,
+        "_times_ms": [t * 1e3 for t in times],
+    }
+
+
+def pooled(cells: list[dict[str, Any]]) -> dict[str, Any]:
+    tp = sum(c["tp"] for c in cells)
+    fp = sum(c["fp"] for c in cells)
+    fn = sum(c["fn"] for c in cells)
+    return {"frames": sum(c["frames"] for c in cells), "lesions": tp + fn,
+            "tp": tp, "fp": fp, "fn": fn,
+            "precision": tp / (tp + fp) if tp + fp else 1.0,
+            "recall": tp / (tp + fn) if tp + fn else 1.0}
+
+
+def run(sizes: tuple[float, ...] = SIZES_MM, noises: tuple[str, ...] = tuple(NOISE_LEVELS),
+        frames: int = 60, seed: int = 0) -> dict[str, Any]:
+    """The whole benchmark; returns the JSON-ready results."""
+    detectors = {name: autobiopsy.create("detector", name) for name in DETECTORS}
+    cells: list[dict[str, Any]] = []
+    for size in sizes:
+        phantom = make_phantom(size, seed)
+        geometry = BModeSimulator(seed=seed)
+        poses = sample_poses(phantom, geometry, frames,
+                             np.random.default_rng([seed, int(size * 10)]))
+        for noise in noises:
+            sim = BModeSimulator(noise=NOISE_LEVELS[noise], seed=seed + 1)
+            samples = render(phantom, sim, poses)
+            for name, det in detectors.items():
+                det.detect(samples[0].frame)  # warm-up (OpenCV allocations)
+                cell = score(det, samples, sim.spacing_mm[0])
+                cells.append({"size_mm": size, "noise": noise, "detector": name, **cell})
+    summary: dict[str, Any] = {}
+    for noise in noises:
+        for name in DETECTORS:
+            big = [c for c in cells if c["noise"] == noise and c["detector"] == name
+                   and c["size_mm"] >= 10.0]
+            if big:
+                summary[f"{noise}/{name}/>=10mm"] = pooled(big)
+        times = {name: [t for c in cells if c["noise"] == noise and c["detector"] == name
+                        for t in c["_times_ms"]] for name in DETECTORS}
+        if all(times.values()):
+            med = {name: float(np.median(v)) for name, v in times.items()}
+            summary[f"{noise}/ms_median"] = med
+            summary[f"{noise}/ms_ratio_cht-cir_vs_hough"] = med["cht-cir"] / med["hough"]
+    for c in cells:
+        del c["_times_ms"]
+    return {
+        "benchmark": "detection",
+        "settings": {"sizes_mm": list(sizes), "noise": list(noises), "frames_per_cell": frames,
+                     "seed": seed, "detectors": list(DETECTORS),
+                     "image": "512x512 at 0.2 mm", "python": platform.python_version()},
+        "cells": cells,
+        "summary": summary,
+    }
+
+
+def _fmt(v: Any, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def print_table(results: dict[str, Any]) -> None:
+    print(f"{'size':>5} {'noise':>8} {'detector':>8} {'frames':>6} {'lesions':>7} "
+          f"{'prec':>6} {'recall':>6} {'FP/fr':>6} {'err mm':>7} {'ms':>6}")
+    for c in results["cells"]:
+        print(f"{c['size_mm']:>5.0f} {c['noise']:>8} {c['detector']:>8} {c['frames']:>6} "
+              f"{c['lesions']:>7} {c['precision']:>6.3f} {c['recall']:>6.3f} "
+              f"{c['fp_per_frame']:>6.2f} {_fmt(c['centre_error_mm_mean'], '7.2f')} "
+              f"{_fmt(c['ms_median'], '6.2f')}")
+    print()
+    for key, val in results["summary"].items():
+        if isinstance(val, dict) and "precision" in val:
+            print(f"{key:<28} precision {val['precision']:.3f}  recall {val['recall']:.3f}  "
+                  f"({val['tp']} TP, {val['fp']} FP, {val['fn']} FN over {val['frames']} "
+                  "frames)")
+        elif isinstance(val, dict):
+            print(f"{key:<28} " + "  ".join(f"{k} {v:.2f} ms" for k, v in val.items()))
+        else:
+            print(f"{key:<28} {val:.2f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60, help="frames per (size, noise) cell")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sizes", type=float, nargs="+", default=list(SIZES_MM),
+                    help="lesion diameters, mm")
+    ap.add_argument("--noise", nargs="+", default=list(NOISE_LEVELS), choices=NOISE_LEVELS)
+    ap.add_argument("--json", type=Path, help="write the figures as JSON here")
+    ap.add_argument("--tiny", action="store_true", help="one size, default noise, 6 frames")
+    args = ap.parse_args(argv)
+    if args.tiny:
+        args.frames, args.sizes, args.noise = 6, [10.0], ["default"]
+    results = run(tuple(args.sizes), tuple(args.noise), args.frames, args.seed)
+    print_table(results)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
