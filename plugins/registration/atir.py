@@ -341,8 +341,12 @@ class AtirRegistration(Registration):
 
         cloud = cloud_in_base(capture)
         # Select a little beyond the footprint so the normals at its edge see both sides.
-        near = fp.signed_distance(cloud) >= cfg.roi_margin_m - cfg.patch_normal_radius_m
-        near &= fp.project(cloud)[:, 2] >= fp.height_min
+        grow = cfg.patch_normal_radius_m - cfg.roi_margin_m
+        q = fp.project(cloud)
+        lo, hi = fp.vertices.min(axis=0) - grow, fp.vertices.max(axis=0) + grow
+        box = np.flatnonzero((q[:, 0] >= lo[0]) & (q[:, 0] <= hi[0]) & (q[:, 1] >= lo[1])
+                             & (q[:, 1] <= hi[1]) & (q[:, 2] >= fp.height_min))
+        near = box[fp.signed_distance_uv(q[box, :2]) >= -grow]
         pts = voxel_downsample(cloud[near], cfg.patch_voxel_m)
         if len(pts) >= 3:
             if cam is not None:

@@ -53,22 +53,32 @@ class Footprint:
 
     def project(self, points: ArrayLike) -> FloatArray:
         """(N, 3) points in B to (N, 3) (u, v, height) coordinates."""
-        out: FloatArray = np.asarray(points, dtype=np.float64) @ self.basis.T
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.empty_like(p)
+        for k in range(3):  # three axpy passes: no BLAS call for a 3x3 product on N rows
+            e = self.basis[k]
+            out[:, k] = p[:, 0] * e[0] + p[:, 1] * e[1] + p[:, 2] * e[2]
         return out
 
     def signed_distance(self, points: ArrayLike) -> FloatArray:
         """Distance (m) of each point's projection inside the polygon from its nearest edge
         line (positive inside, negative outside; exact inside, a lower bound of the
         outside distance)."""
-        uv = self.project(points)[:, :2]
+        return self.signed_distance_uv(self.project(points)[:, :2])
+
+    def signed_distance_uv(self, uv: ArrayLike) -> FloatArray:
+        """:meth:`signed_distance` of points already projected to (u, v), (N, 2)."""
+        q = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         a = self.vertices
         b = np.roll(a, -1, axis=0)
         edge = b - a
         length = np.linalg.norm(edge, axis=1)
         inward = np.column_stack([-edge[:, 1], edge[:, 0]]) / length[:, None]  # CCW: left
-        out: FloatArray = np.full(len(uv), np.inf)
+        u, v = q[:, 0], q[:, 1]
+        out: FloatArray = np.full(len(q), np.inf)
         for k in range(len(a)):  # one edge at a time keeps memory at O(N)
-            np.minimum(out, (uv - a[k]) @ inward[k], out=out)
+            d = (u - a[k, 0]) * inward[k, 0] + (v - a[k, 1]) * inward[k, 1]
+            np.minimum(out, d, out=out)
         return out
 
     def contains(self, points: ArrayLike, margin_m: float = 0.0) -> NDArray[np.bool_]:
