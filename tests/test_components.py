@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +14,8 @@ from autobiopsy.components import KINDS, ComponentSpec, Registry
 from autobiopsy.errors import ConfigError, PluginError
 from autobiopsy.hookspecs import hookimpl
 from tests import fakes
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_create_validates_params(registry):
@@ -26,13 +30,14 @@ def test_create_validates_params(registry):
 
 
 def test_builtin_plugins_come_through_entry_points():
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    declared = set(pyproject["project"]["entry-points"]["autobiopsy.plugins"])
     reg = Registry()
     loaded = {name for name, _ in reg.pm.list_name_plugin()}
-    assert {"sim", "detection", "clustering", "control", "evaluation"} <= loaded
+    assert declared <= loaded
     builtin = [c for c in reg.components() if c.distribution == "autobiopsy"]
-    assert {c.plugin for c in builtin} <= {"sim", "detection", "clustering", "control",
-                                           "evaluation"}
     assert builtin, "no built-in component registered through the entry points"
+    assert {c.plugin for c in builtin} <= declared
 
 
 def test_conflicting_component_is_rejected():
