@@ -62,6 +62,8 @@ class WorldConfig(BaseModel):
         home_q: the arm's initial (and home) joint positions, rad.
         position_gain, velocity_gain: PyBullet POSITION_CONTROL gains of the arm's joint
             position servo (and of holding a position).
+        solver_iterations: PyBullet constraint-solver iterations per step (the joint motors
+            are constraints; fewer is faster, 20 keeps the position servo stiff).
     """
 
     model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
@@ -79,6 +81,7 @@ class WorldConfig(BaseModel):
         float(v) for v in robot_urdf.HOME_Q)
     position_gain: float = Field(default=0.3, gt=0, le=1)
     velocity_gain: float = Field(default=1.0, gt=0, le=2)
+    solver_iterations: int = Field(default=20, ge=1, le=200)
 
     @field_validator("errors", mode="before")
     @classmethod
@@ -178,7 +181,7 @@ class SimWorld(World):
         cfg = self.config
         p.setTimeStep(self.dt, physicsClientId=c)
         p.setGravity(0, 0, -cfg.gravity_m_s2, physicsClientId=c)
-        p.setPhysicsEngineParameter(numSolverIterations=50, physicsClientId=c)
+        p.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations, physicsClientId=c)
         pos, orn = self._w_pose(np.eye(4))
         self.robot_id = p.loadURDF(str(self.urdf_path), pos, orn, useFixedBase=True,
                                    flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
