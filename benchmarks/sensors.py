@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import sys
@@ -206,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.tiny:
         args.frames, args.captures = 5, 2
     res: dict[str, Any] = {"machine": {"python": platform.python_version(),
-                                       "cpus": len(__import__("os").sched_getaffinity(0)),
+                                       "cpus": len(os.sched_getaffinity(0)),
                                        "opencv_threads": cv2.getNumThreads()}}
     res.update(bench_ultrasound(args.frames))
     res.update(bench_camera(args.captures))
