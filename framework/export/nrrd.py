@@ -50,7 +50,8 @@ _FROM_NRRD: dict[str, str] = {
 
 
 def _num(v: float) -> str:
-    return repr(float(v)).removesuffix(".0") if float(v).is_integer() else repr(float(v))
+    x = round(float(v), 9) + 0.0  # drop float noise below a picometre, and negative zeros
+    return repr(x).removesuffix(".0") if x.is_integer() else repr(x)
 
 
 def _vec(v: np.ndarray) -> str:

@@ -2,8 +2,9 @@
 
 Points are voxel-averaged first (:class:`~.common.VoxelConfig`); each voxel is weighted by the
 raw points it stands for (``sample_weight``), so ``min_samples`` γ keeps counting raw target
-points as in the paper. A lesion's membership strength is 1 for core points and 0.5 for border
-points.
+points as in the paper. When the point bound forces voxels coarser than ε allows to connect
+(edge > ε / 1.5), ε is raised to 1.5 voxel edges so neighbouring voxels stay neighbours. A
+lesion's membership strength is 1 for core points and 0.5 for border points.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ class DbscanClusterer(VoxelClusterer):
 
     def _label(self, ds: Downsampled) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         cfg = self.config
-        model = DBSCAN(eps=cfg.eps_mm / 1000.0, min_samples=cfg.min_samples)
+        eps = max(cfg.eps_mm / 1000.0, 1.5 * ds.voxel_m)
+        model = DBSCAN(eps=eps, min_samples=cfg.min_samples)
         labels = model.fit_predict(ds.points,
                                    sample_weight=ds.weights if cfg.weighted else None)
         probs = np.full(len(ds), 0.5)

@@ -1,7 +1,9 @@
 """``hdbscan``: scikit-learn's HDBSCAN, a density clusterer without a global ε.
 
 Works on the same voxel-averaged points as ``dbscan`` (HDBSCAN takes no sample weights, so
-``min_cluster_size`` counts voxels). Membership strength is HDBSCAN's ``probabilities_``.
+``min_cluster_size`` counts voxels). Membership strength is HDBSCAN's ``probabilities_``;
+HDBSCAN attaches sparse outliers near a cluster to it with a low strength, so points below
+``min_probability`` are reported as noise (they would otherwise stretch the lesion's extent).
 """
 
 from __future__ import annotations
@@ -23,12 +25,14 @@ class HdbscanConfig(VoxelConfig):
         min_samples: neighbours that make a core point (None: ``min_cluster_size``).
         cluster_selection_epsilon_mm: clusters closer than this are merged, millimetres.
         allow_single_cluster: allow the whole set to be one cluster (a scan with one lesion).
+        min_probability: cluster members with a lower membership strength become noise.
     """
 
     min_cluster_size: int = Field(default=15, ge=2)
     min_samples: int | None = Field(default=None, ge=1)
     cluster_selection_epsilon_mm: float = Field(default=0.0, ge=0.0)
     allow_single_cluster: bool = True
+    min_probability: float = Field(default=0.2, ge=0.0, le=1.0)
 
 
 class HdbscanClusterer(VoxelClusterer):
@@ -44,5 +48,9 @@ class HdbscanClusterer(VoxelClusterer):
         model = HDBSCAN(min_cluster_size=cfg.min_cluster_size, min_samples=cfg.min_samples,
                         cluster_selection_epsilon=cfg.cluster_selection_epsilon_mm / 1000.0,
                         allow_single_cluster=cfg.allow_single_cluster, copy=True)
-        labels = model.fit_predict(ds.points)
-        return labels.astype(np.int64), np.asarray(model.probabilities_, dtype=np.float64)
+        labels = model.fit_predict(ds.points).astype(np.int64)
+        probs = np.asarray(model.probabilities_, dtype=np.float64)
+        weak = probs < cfg.min_probability
+        labels[weak] = -1
+        probs[weak] = 0.0
+        return labels, probs

@@ -67,8 +67,11 @@ class HoughConfig(BaseModel):
         dynamic_range_db: dB spanned by grey levels 0–255 (log compression), to express
             contrasts in dB.
         i0: threshold I0 on the denoised image, grey levels: a target pixel must be brighter
-            (hyperechoic) or darker (hypoechoic) than this. None: adaptive, halfway between the
-            circle's mean and its surround ring's mean.
+            (hyperechoic) or darker (hypoechoic) than this. None: adaptive,
+            ``ring + i0_fraction·(circle − ring)`` from the denoised means of the circle and of
+            its surround ring.
+        i0_fraction: position of the adaptive I0 between the surround level (0) and the
+            circle's level (1).
         pixel_stride: keep every ``pixel_stride``-th target pixel along x and y (1: all).
         profile_domain: what the radial profiles average: the denoised signal (``smoothed``),
             unblurred grey levels (``db``) or unblurred echo power (``power``).
@@ -90,6 +93,7 @@ class HoughConfig(BaseModel):
     delta_px: float = Field(default=8.0, gt=0.0)
     dynamic_range_db: float = Field(default=50.0, gt=0.0)
     i0: float | None = Field(default=None, ge=0.0, le=255.0)
+    i0_fraction: float = Field(default=-1.0, ge=-1.0, le=1.0)
     pixel_stride: int = Field(default=1, ge=1)
     profile_domain: Literal["smoothed", "db", "power"] = "smoothed"
 
@@ -117,6 +121,7 @@ class Prepared:
         sign: +1 hyperechoic, −1 hypoechoic (multiplies dB differences).
         db_per_grey: dB per grey level (``dynamic_range_db / 255``).
         domain: what :attr:`level` holds.
+        filled: (h, w) uint8 downsampled image with invalid pixels filled, before the blur.
     """
 
     signal: NDArray[np.uint8]
@@ -127,6 +132,7 @@ class Prepared:
     sign: float = 1.0
     db_per_grey: float = 50.0 / 255.0
     domain: str = "db"
+    filled: NDArray[np.uint8] | None = None
 
     def db(self, level: float | NDArray[np.floating]) -> NDArray[np.float64]:
         """Signed dB of profile means of :attr:`level` (NaN stays NaN)."""
@@ -229,6 +235,7 @@ def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
     if not valid.all():
         fill = float(small[valid].mean()) if valid.any() else 0.0
         work[~valid] = round(fill)
+    filled = work
     work = smooth(work, cfg.blur_sigma_px / s)
     if level is None:
         level = work
@@ -238,7 +245,7 @@ def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
         sign = -1.0
     return Prepared(signal=work, level=level, valid=valid, scale=s, frame_shape=(h, w),
                     sign=sign, db_per_grey=cfg.dynamic_range_db / 255.0,
-                    domain=cfg.profile_domain)
+                    domain=cfg.profile_domain, filled=filled)
 
 
 def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> list[Candidate]:
@@ -273,9 +280,11 @@ def contrast_db(prep: Prepared, c: Candidate, delta: float) -> float:
     return float(prep.db(inner) - prep.db(outer))
 
 
-def adaptive_threshold(prep: Prepared, c: Candidate, delta: float) -> float:
-    """Adaptive I0 on the denoised signal: halfway between its mean inside the circle and in
-    the surround ring ``[r + δ, r + 2δ)`` (255, i.e. no pixel, if either is empty)."""
+def adaptive_threshold(prep: Prepared, c: Candidate, delta: float,
+                       fraction: float = 0.5) -> float:
+    """Adaptive I0 on the denoised signal: ``ring + fraction·(inside − ring)`` from its means
+    inside the circle and in the surround ring ``[r + δ, r + 2δ)`` (255, i.e. no pixel, if
+    either is empty)."""
     h, w = prep.signal.shape
     reach = c.r + 2.0 * delta
     x0, x1 = max(int(c.x - reach), 0), min(int(np.ceil(c.x + reach)) + 1, w)
@@ -289,7 +298,8 @@ def adaptive_threshold(prep: Prepared, c: Candidate, delta: float) -> float:
     ring = sig[ok & (d2 >= (c.r + delta) ** 2) & (d2 < reach**2)]
     if inner.size == 0 or ring.size == 0:
         return 255.0
-    return 0.5 * (float(inner.mean()) + float(ring.mean()))
+    ring_mean = float(ring.mean())
+    return ring_mean + fraction * (float(inner.mean()) - ring_mean)
 
 
 def score_from_contrast(contrast_db: float) -> float:
@@ -347,7 +357,7 @@ class CircleDetector(LesionDetector):
         out: list[Detection] = []
         for c in kept:
             if cfg.i0 is None:
-                threshold = adaptive_threshold(prep, c, delta)
+                threshold = adaptive_threshold(prep, c, delta, cfg.i0_fraction)
             else:
                 threshold = cfg.i0 if cfg.polarity == "hyperechoic" else 255.0 - cfg.i0
             cx, cy = prep.to_frame(c.x, c.y)
