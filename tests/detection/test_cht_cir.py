@@ -82,8 +82,13 @@ def test_target_pixels_inside_the_circle_above_i0():
     assert px.dtype == np.int32 and px.shape[1] == 2
     assert np.all(np.hypot(px[:, 0] - det.center_px[0], px[:, 1] - det.center_px[1])
                   <= det.radius_px + 1e-9)
-    assert np.all(img[px[:, 1], px[:, 0]] == 200)
+    # The default adaptive I0 lies below the surround level: the whole disc is target ...
+    assert np.mean(img[px[:, 1], px[:, 0]] == 200) > 0.95
     assert len(px) == pytest.approx(np.pi * 40**2, rel=0.1)
+    # ... the paper's midpoint I0 keeps only the bright pixels.
+    (mid,) = autobiopsy.create("detector", "cht-cir", i0_fraction=0.5).detect(f)
+    assert np.all(img[mid.pixels[:, 1], mid.pixels[:, 0]] == 200)
+    assert len(mid.pixels) == pytest.approx(np.pi * 40**2, rel=0.1)
     # An explicit I0 (grey levels) above the lesion keeps no pixel; a stride thins the grid.
     high = autobiopsy.create("detector", "cht-cir", i0=220).detect(f)
     assert len(high) == 1 and len(high[0].pixels) == 0
