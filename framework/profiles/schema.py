@@ -56,9 +56,9 @@ class CameraView(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    position_m: tuple[float, float, float] = (0.55, 0.0, 0.75)
-    look_at_m: tuple[float, float, float] = (0.55, 0.0, 0.15)
-    right_m: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    position_m: tuple[float, float, float] = (0.55, 0.10, 0.615)
+    look_at_m: tuple[float, float, float] = (0.55, 0.10, 0.0)
+    right_m: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
 
 class Workflow(BaseModel):
