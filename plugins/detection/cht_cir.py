@@ -35,7 +35,7 @@ acoustic shadows:
   centre, which both weakens their contrast and misplaces the target. (The pre-screen also
   keeps the per-frame cost bounded: only those candidates get sector profiles.)
   Accepted circles are refitted once more, locally, on a lightly denoised image
-  (``fine_sigma_px``) for an unbiased centre and radius.
+  (``fine_refine``, ``fine_sigma_px``) for an unbiased centre and radius.
 * **Inside the image** — the disc and rings must lie mostly (``min_valid_fraction``) inside
   the imaged sector.
 
@@ -53,8 +53,8 @@ from autobiopsy.plugins.detection.hough import (
     CircleDetector,
     HoughConfig,
     Prepared,
+    fine_image,
     make_candidate,
-    smooth,
 )
 from autobiopsy.plugins.detection.refine import refine_circle
 
@@ -78,10 +78,10 @@ class ChtCirConfig(HoughConfig):
         require_upbeam: the sectors facing the probe (−y ± 45°) must pass.
         refine: re-fit candidates to the lesion edge before the test (:mod:`.refine`).
         refine_directions: edge directions sampled by the refinement.
-        fine_sigma_px: Gaussian σ (frame pixels) of the lighter denoising for a second, local
-            refinement of the accepted circles (0: none). The wide Hough blur, which keeps
-            the first refinement robust in speckle, smears the lower edge of attenuating
-            lesions and biases their circle up; this pass puts it back.
+        fine_refine: refit the accepted circles locally on the lightly denoised image
+            (``fine_sigma_px``). The wide Hough blur, which keeps the first refinement robust
+            in speckle, smears the lower edge of attenuating lesions and biases their circle
+            up; this pass puts it back.
         suppress_overlaps: drop a passing circle whose centre lies inside a stronger one.
     """
 
@@ -95,7 +95,7 @@ class ChtCirConfig(HoughConfig):
     require_upbeam: bool = True
     refine: bool = True
     refine_directions: int = Field(default=16, ge=6, le=64)
-    fine_sigma_px: float = Field(default=3.0, ge=0.0)
+    fine_refine: bool = True
     suppress_overlaps: bool = True
 
 
@@ -182,9 +182,8 @@ class ChtCirDetector(CircleDetector):
                 kept.append(c2)
         if cfg.suppress_overlaps and len(kept) > 1:
             kept = suppress_overlaps(kept, [min(cir_margins(prep, c, delta)) for c in kept])
-        if kept and cfg.refine and cfg.fine_sigma_px > 0:
-            base = prep.filled if prep.filled is not None else prep.signal
-            fine = smooth(base, cfg.fine_sigma_px / prep.scale)
+        if kept and cfg.refine and cfg.fine_refine:
+            fine = fine_image(prep, cfg.fine_sigma_px)
             kept = [self._fine(prep, c, delta, fine) for c in kept]
         return kept
 

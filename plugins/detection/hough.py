@@ -15,8 +15,9 @@ Pipeline per frame (Section II-D of the paper):
    (``db``) or as echo power (``power``: grey levels mapped back through the log compression,
    the maximum-likelihood echo level under fully developed speckle). Means are compared in dB,
    with the sign flipped in hypoechoic mode.
-6. **Target pixels**: every frame pixel inside an accepted circle whose denoised signal
-   exceeds the threshold ``I0`` (Section II-D) — these are lifted to 3-D later.
+6. **Target pixels**: every frame pixel inside an accepted circle whose lightly denoised
+   signal (``fine_sigma_px``) exceeds the threshold ``I0`` (Section II-D) — these are lifted
+   to 3-D later.
 
 The ``hough`` detector returns every Hough circle (the comparison baseline); ``cht-cir``
 (:mod:`.cht_cir`) adds the circular-intensity rejection test.
@@ -71,7 +72,12 @@ class HoughConfig(BaseModel):
             ``ring + i0_fraction·(circle − ring)`` from the denoised means of the circle and of
             its surround ring.
         i0_fraction: position of the adaptive I0 between the surround level (0) and the
-            circle's level (1).
+            circle's level (1). The default −1 keeps the whole disc except pixels darker than
+            the surround by more than the lesion's contrast: attenuating targets are darker
+            in their lower half, and a threshold between the two levels (0.5) would keep their
+            top only and lift the 3-D centroid by 1–2 mm.
+        fine_sigma_px: Gaussian σ (frame pixels) of the light denoising of the image the I0
+            threshold is applied to (and, in ``cht-cir``, of the final circle refinement).
         pixel_stride: keep every ``pixel_stride``-th target pixel along x and y (1: all).
         profile_domain: what the radial profiles average: the denoised signal (``smoothed``),
             unblurred grey levels (``db``) or unblurred echo power (``power``).
@@ -94,6 +100,7 @@ class HoughConfig(BaseModel):
     dynamic_range_db: float = Field(default=50.0, gt=0.0)
     i0: float | None = Field(default=None, ge=0.0, le=255.0)
     i0_fraction: float = Field(default=-1.0, ge=-1.0, le=1.0)
+    fine_sigma_px: float = Field(default=3.0, ge=0.0)
     pixel_stride: int = Field(default=1, ge=1)
     profile_domain: Literal["smoothed", "db", "power"] = "smoothed"
 
@@ -106,7 +113,7 @@ class HoughConfig(BaseModel):
         return self
 
 
-@dataclass(frozen=True)
+@dataclass
 class Prepared:
     """One frame after denoising, at the working resolution.
 
@@ -122,6 +129,8 @@ class Prepared:
         db_per_grey: dB per grey level (``dynamic_range_db / 255``).
         domain: what :attr:`level` holds.
         filled: (h, w) uint8 downsampled image with invalid pixels filled, before the blur.
+        fine: lightly denoised ``filled`` (grey levels), made on first use by
+            :func:`fine_image`.
     """
 
     signal: NDArray[np.uint8]
@@ -133,6 +142,7 @@ class Prepared:
     db_per_grey: float = 50.0 / 255.0
     domain: str = "db"
     filled: NDArray[np.uint8] | None = None
+    fine: NDArray[np.uint8] | None = None
 
     def db(self, level: float | NDArray[np.floating]) -> NDArray[np.float64]:
         """Signed dB of profile means of :attr:`level` (NaN stays NaN)."""
@@ -248,6 +258,15 @@ def prepare(image: NDArray[np.uint8], cfg: HoughConfig) -> Prepared:
                     domain=cfg.profile_domain, filled=filled)
 
 
+def fine_image(prep: Prepared, sigma_px: float) -> NDArray[np.uint8]:
+    """The lightly denoised working image (grey levels, not inverted), blurred by
+    ``sigma_px`` frame pixels; computed once per frame."""
+    if prep.fine is None:
+        base = prep.filled if prep.filled is not None else prep.signal
+        prep.fine = smooth(base, sigma_px / prep.scale)
+    return prep.fine
+
+
 def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> list[Candidate]:
     """Step 4: Hough circles (strongest first, at most ``max_candidates``) with their radial
     profiles (``n_sectors`` angular sectors) out to ``r + 2δ``."""
@@ -280,20 +299,20 @@ def contrast_db(prep: Prepared, c: Candidate, delta: float) -> float:
     return float(prep.db(inner) - prep.db(outer))
 
 
-def adaptive_threshold(prep: Prepared, c: Candidate, delta: float,
-                       fraction: float = 0.5) -> float:
-    """Adaptive I0 on the denoised signal: ``ring + fraction·(inside − ring)`` from its means
-    inside the circle and in the surround ring ``[r + δ, r + 2δ)`` (255, i.e. no pixel, if
-    either is empty)."""
-    h, w = prep.signal.shape
+def adaptive_threshold(signal: NDArray[np.uint8], valid: NDArray[np.bool_], c: Candidate,
+                       delta: float, fraction: float = 0.5) -> float:
+    """Adaptive I0 on ``signal`` (working resolution, signal polarity):
+    ``ring + fraction·(inside − ring)`` from its means inside the circle and in the surround
+    ring ``[r + δ, r + 2δ)`` (255, i.e. no pixel, if either is empty)."""
+    h, w = signal.shape
     reach = c.r + 2.0 * delta
     x0, x1 = max(int(c.x - reach), 0), min(int(np.ceil(c.x + reach)) + 1, w)
     y0, y1 = max(int(c.y - reach), 0), min(int(np.ceil(c.y + reach)) + 1, h)
     if x1 <= x0 or y1 <= y0:
         return 255.0
     d2 = ((np.arange(x0, x1) - c.x)[None, :] ** 2 + (np.arange(y0, y1) - c.y)[:, None] ** 2)
-    sig = prep.signal[y0:y1, x0:x1]
-    ok = prep.valid[y0:y1, x0:x1]
+    sig = signal[y0:y1, x0:x1]
+    ok = valid[y0:y1, x0:x1]
     inner = sig[ok & (d2 < c.r**2)]
     ring = sig[ok & (d2 >= (c.r + delta) ** 2) & (d2 < reach**2)]
     if inner.size == 0 or ring.size == 0:
@@ -309,10 +328,10 @@ def score_from_contrast(contrast_db: float) -> float:
     return float(contrast_db / (contrast_db + SCORE_HALF_DB))
 
 
-def target_pixels(prep: Prepared, center_xy: tuple[float, float], radius_px: float,
-                  threshold: float, stride: int) -> NDArray[np.int32]:
-    """Step 5: frame pixels (K, 2) int32 (x, y) inside the circle whose denoised signal
-    exceeds ``threshold`` (signal polarity), on a grid of ``stride`` pixels."""
+def target_pixels(prep: Prepared, signal: NDArray[np.uint8], center_xy: tuple[float, float],
+                  radius_px: float, threshold: float, stride: int) -> NDArray[np.int32]:
+    """Step 6: frame pixels (K, 2) int32 (x, y) inside the circle (frame pixels) whose
+    working-resolution ``signal`` exceeds ``threshold``, on a grid of ``stride`` pixels."""
     h, w = prep.frame_shape
     cx, cy = center_xy
     x0 = max(int(np.ceil((cx - radius_px) / stride)) * stride, 0)
@@ -324,10 +343,10 @@ def target_pixels(prep: Prepared, center_xy: tuple[float, float], radius_px: flo
     xs = np.arange(x0, x1 + 1, stride)
     ys = np.arange(y0, y1 + 1, stride)
     inside = ((xs[None, :] - cx) ** 2 + (ys[:, None] - cy) ** 2) <= radius_px**2
-    sh, sw = prep.signal.shape
+    sh, sw = signal.shape
     wx = np.minimum(xs // prep.scale, sw - 1)
     wy = np.minimum(ys // prep.scale, sh - 1)
-    sig = prep.signal[np.ix_(wy, wx)]
+    sig = signal[np.ix_(wy, wx)]
     ok = inside & prep.valid[np.ix_(wy, wx)] & (sig > threshold)
     iy, ix = np.nonzero(ok)
     return np.column_stack([xs[ix], ys[iy]]).astype(np.int32)
@@ -355,14 +374,20 @@ class CircleDetector(LesionDetector):
         delta = cfg.delta_px / prep.scale
         kept = self._keep(prep, hough_candidates(prep, cfg), delta)
         out: list[Detection] = []
+        if not kept:
+            return out
+        signal = fine_image(prep, cfg.fine_sigma_px)
+        if prep.sign < 0:
+            signal = np.subtract(255, signal, dtype=np.uint8)
         for c in kept:
             if cfg.i0 is None:
-                threshold = adaptive_threshold(prep, c, delta, cfg.i0_fraction)
+                threshold = adaptive_threshold(signal, prep.valid, c, delta, cfg.i0_fraction)
             else:
                 threshold = cfg.i0 if cfg.polarity == "hyperechoic" else 255.0 - cfg.i0
             cx, cy = prep.to_frame(c.x, c.y)
             radius = c.r * prep.scale
-            pixels = target_pixels(prep, (cx, cy), radius, threshold, cfg.pixel_stride)
+            pixels = target_pixels(prep, signal, (cx, cy), radius, threshold,
+                                   cfg.pixel_stride)
             out.append(Detection(center_px=np.array([cx, cy]), radius_px=radius,
                                  score=score_from_contrast(contrast_db(prep, c, delta)),
                                  pixels=pixels, frame_index=frame.index))

@@ -85,9 +85,11 @@ def test_target_pixels_inside_the_circle_above_i0():
     # The default adaptive I0 lies below the surround level: the whole disc is target ...
     assert np.mean(img[px[:, 1], px[:, 0]] == 200) > 0.95
     assert len(px) == pytest.approx(np.pi * 40**2, rel=0.1)
-    # ... the paper's midpoint I0 keeps only the bright pixels.
+    # ... the paper's midpoint I0 keeps only the bright pixels (to the working resolution).
     (mid,) = autobiopsy.create("detector", "cht-cir", i0_fraction=0.5).detect(f)
-    assert np.all(img[mid.pixels[:, 1], mid.pixels[:, 0]] == 200)
+    dark = img[mid.pixels[:, 1], mid.pixels[:, 0]] != 200
+    assert dark.mean() < 0.02
+    assert np.all(np.abs(np.hypot(*(mid.pixels[dark] - [300, 200]).T) - 40) <= 2.5)
     assert len(mid.pixels) == pytest.approx(np.pi * 40**2, rel=0.1)
     # An explicit I0 (grey levels) above the lesion keeps no pixel; a stride thins the grid.
     high = autobiopsy.create("detector", "cht-cir", i0=220).detect(f)
