@@ -167,9 +167,12 @@ def _mix(h: NDArray[np.uint32]) -> NDArray[np.uint32]:
 def _hash3(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> NDArray[np.uint32]:
     """32-bit hash of integer voxel coordinates given as three same-shape integer arrays
     (wrapped to 32 bits; contiguous arrays are fastest)."""
-    h = ix.astype(np.uint32) * _P1
-    h ^= iy.astype(np.uint32) * _P2
-    h ^= iz.astype(np.uint32) * _P3
+    def u32(a: np.ndarray) -> NDArray[np.uint32]:
+        return a.view(np.uint32) if a.dtype == np.int32 else a.astype(np.uint32)
+
+    h = u32(ix) * _P1
+    h ^= u32(iy) * _P2
+    h ^= u32(iz) * _P3
     h ^= np.uint32(seed & 0xFFFFFFFF)
     return _mix(h)
 
