@@ -9,10 +9,11 @@ both controllers at a seed); A = 2, 4 and 8 mm (``--errors``). e > 0 puts the pl
 skin. Poses follow the paper: probe z along the inward normal, ``x_U = z_U × y_B``.
 
 Each run builds a fresh simulated world and arm (``SimWorld`` + ``arm: pybullet``, default
-error model), approaches the first pose (not measured), then follows the rest of the path with
-the controller's ``follow()``. Every control step records the *true* contact force along the
-probe axis and the true contact flag (evaluation only; the controllers see the arm's measured,
-noisy force). Reported per (controller, error), medians over ``--seeds``:
+error model), places the probe 10 mm above the first pose and touches down on it (set-up, not
+measured), then follows the rest of the path with the controller's ``follow()``. Every
+control step records the *true* contact force along the probe axis and the true contact flag
+(evaluation only; the controllers see the arm's measured, noisy force). Reported per
+(controller, error), medians over ``--seeds``:
 
 - force mean ± SD and min–max over the sweep, N;
 - out of contact: share of the path (distance travelled along the sweep) without contact, %,
@@ -117,7 +118,11 @@ def run_sweep(controller: str, error_mm: float, seed: int, length_m: float,
         arm.connect()
         ctl = Registry().create("controller", controller, ctx.for_slot("controller"))
         path, _ = plan_sweep(world, length_m, spacing_m, error_mm / 1000.0, seed)
-        ctl.move_to(arm, path.pose(0), contact=True)  # approach: not measured
+        # Set-up (not measured): start 10 mm above the first pose, then touch down on it.
+        hover = path.poses[0].copy()
+        hover[:3, 3] -= 0.010 * hover[:3, 2]
+        world.reset_arm(ctl.robot(arm).ik(hover, world.description.home_q, arm.tool.T_E_U))
+        ctl.move_to(arm, path.pose(0), contact=True)
         rest = ScanPath(poses=path.poses[1:], sweep=path.sweep[1:], index=path.index[1:])
         results: list[MotionResult] = []
         arm.recording = True

@@ -305,8 +305,8 @@ class _Loop:
         self.force = wd.last_force_n
 
     def step(self, q_base: FloatArray, contact: bool, dq_base: FloatArray | None = None,
-             ddq_base: FloatArray | None = None) -> None:
-        T_b = self.robot.fk(q_base, self.off)
+             ddq_base: FloatArray | None = None, T_base: FloatArray | None = None) -> None:
+        T_b = self.robot.fk(q_base, self.off) if T_base is None else T_base
         if contact:
             d = self.ctl.update_offset(self.force, self.dt, self.force_sensing)
             T_sp = shifted(T_b, d)
@@ -337,11 +337,11 @@ class _Loop:
         tol = self.ctl.config.position_tolerance_m
         T_goal = self.robot.fk(q_goal, self.off)
         for _ in range(round(max_s / self.dt)):
-            T = self.robot.fk(self.state.q, self.off)
-            if (np.linalg.norm(T[:3, 3] - T_goal[:3, 3]) < 0.5 * tol
+            p = self.probe_position()
+            if (np.linalg.norm(p - T_goal[:3, 3]) < 0.5 * tol
                     and np.max(np.abs(self.state.dq)) < 1e-3):
                 break
-            self.step(q_goal, contact=False)
+            self.step(q_goal, False, T_base=T_goal)
 
     def settle_contact(self, q_goal: FloatArray, max_s: float) -> None:
         cfg = self.ctl.config
@@ -350,7 +350,7 @@ class _Loop:
         calm = 0
         need = max(1, round(0.02 / self.dt))  # 20 ms within tolerance
         for _ in range(round(max_s / self.dt)):
-            err = self.robot.fk(self.state.q, self.off)[:3, 3] - T_goal[:3, 3]
+            err = self.probe_position() - T_goal[:3, 3]
             lateral = float(np.linalg.norm(err - (err @ z) * z))
             ok = (self.wd.last_in_contact
                   and abs(self.force - cfg.desired_force_n) < cfg.force_tolerance_n
@@ -358,4 +358,9 @@ class _Loop:
             calm = calm + 1 if ok else 0
             if calm >= need:
                 break
-            self.step(q_goal, contact=True)
+            self.step(q_goal, True, T_base=T_goal)
+
+    def probe_position(self) -> FloatArray:
+        """Probe position (B) from the arm's reported flange pose and the nominal tool."""
+        T = self.state.flange_pose.matrix
+        return T[:3, :3] @ self.off[:3, 3] + T[:3, 3]
