@@ -29,13 +29,14 @@ acoustic shadows:
 * **From the centre** — the inner disc ``d < inner_fraction·r`` must not be darker than the
   rest of the circle by more than ``centre_tolerance_db``: an echo ring (bright
   circumference, ordinary interior) circled at its outer edge fails.
-* **Refined circles** — candidates that pass the whole-ring inequalities with half the margin
-  are re-fitted to the lesion edge found in every direction (:mod:`.refine`), and the test
-  runs on the refined circle: Hough circles on attenuating lesions are often too large or off
-  centre, which both weakens their contrast and misplaces the target. (The pre-screen also
-  keeps the per-frame cost bounded: only those candidates get sector profiles.)
-  Accepted circles are refitted once more, locally, on a lightly denoised image
-  (``fine_refine``, ``fine_sigma_px``) for an unbiased centre and radius.
+* **Refined circles** — candidates that pass the whole-ring inequalities with a reduced
+  margin (``prescreen_fraction · min_contrast_db``) are re-fitted to the lesion edge found in
+  every direction (:mod:`.refine`), and the test runs on the refined circle: Hough circles on
+  attenuating lesions are often too large or off centre, which both weakens their contrast
+  and misplaces the target. (The pre-screen also bounds the per-frame cost: only those
+  candidates get refined and sector profiles.) Accepted circles are refitted once more,
+  locally, on a lightly denoised image (``fine_refine``, ``fine_sigma_px``) for an unbiased
+  centre and radius.
 * **Inside the image** — the disc and rings must lie mostly (``min_valid_fraction``) inside
   the imaged sector.
 
@@ -76,6 +77,8 @@ class ChtCirConfig(HoughConfig):
         min_sector_fraction: share of the sectors that must show the drop.
         sector_contrast_db: margin of the per-sector inequalities, dB.
         require_upbeam: the sectors facing the probe (−y ± 45°) must pass.
+        prescreen_fraction: share of ``min_contrast_db`` a Hough circle needs on the whole
+            rings to be refined and tested at all.
         refine: re-fit candidates to the lesion edge before the test (:mod:`.refine`).
         refine_directions: edge directions sampled by the refinement.
         fine_refine: refit the accepted circles locally on the lightly denoised image
@@ -93,8 +96,9 @@ class ChtCirConfig(HoughConfig):
     min_sector_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
     sector_contrast_db: float = Field(default=1.5, ge=0.0)
     require_upbeam: bool = True
+    prescreen_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
     refine: bool = True
-    refine_directions: int = Field(default=16, ge=6, le=64)
+    refine_directions: int = Field(default=12, ge=6, le=64)
     fine_refine: bool = True
     suppress_overlaps: bool = True
 
@@ -175,7 +179,8 @@ class ChtCirDetector(CircleDetector):
         kept = []
         for c in candidates:
             m1, m2 = cir_margins(prep, c, delta)
-            if not (m1 >= 0.5 * cfg.min_contrast_db and m2 >= 0.5 * cfg.min_contrast_db):
+            pre = cfg.prescreen_fraction * cfg.min_contrast_db
+            if not (m1 >= pre and m2 >= pre):
                 continue  # pre-screen on the whole rings (NaN fails too)
             c2 = self._refined(prep, c, delta)
             if passes_cir(prep, c2, delta, cfg):

@@ -63,6 +63,8 @@ class HoughConfig(BaseModel):
         min_radius_px, max_radius_px: radius range searched, frame pixels (5–20 mm lesions at
             0.2 mm/pixel have radii 12.5–50 px).
         max_candidates: at most this many Hough circles (strongest first) are examined.
+        hough_factor: extra area-downsampling of the denoised signal for the Hough step
+            alone (the profiles and refinement stay at the working resolution).
         delta_px: ring step δ, frame pixels: the CIR rings and the surround ring
             ``[r + δ, r + 2δ)`` used for the score and the adaptive I0.
         dynamic_range_db: dB spanned by grey levels 0–255 (log compression), to express
@@ -91,11 +93,12 @@ class HoughConfig(BaseModel):
     method: Literal["gradient", "gradient_alt"] = "gradient"
     dp: float = Field(default=1.0, ge=1.0, le=4.0)
     min_dist_px: float = Field(default=20.0, gt=0.0)
-    param1: float = Field(default=20.0, gt=0.0)
+    param1: float = Field(default=25.0, gt=0.0)
     param2: float = Field(default=10.0, gt=0.0)
     min_radius_px: float = Field(default=10.0, ge=2.0)
     max_radius_px: float = Field(default=60.0, gt=0.0)
-    max_candidates: int = Field(default=15, ge=1)
+    max_candidates: int = Field(default=12, ge=1)
+    hough_factor: int = Field(default=1, ge=1, le=4)
     delta_px: float = Field(default=8.0, gt=0.0)
     dynamic_range_db: float = Field(default=50.0, gt=0.0)
     i0: float | None = Field(default=None, ge=0.0, le=255.0)
@@ -270,17 +273,23 @@ def fine_image(prep: Prepared, sigma_px: float) -> NDArray[np.uint8]:
 def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> list[Candidate]:
     """Step 4: Hough circles (strongest first, at most ``max_candidates``) with their radial
     profiles (``n_sectors`` angular sectors) out to ``r + 2δ``."""
-    s = prep.scale
+    f = cfg.hough_factor
+    s = prep.scale * f
     method = cv2.HOUGH_GRADIENT if cfg.method == "gradient" else cv2.HOUGH_GRADIENT_ALT
+    h, w = prep.signal.shape
+    image = prep.signal if f == 1 else np.asarray(
+        cv2.resize(prep.signal, (w // f, h // f), interpolation=cv2.INTER_AREA), np.uint8)
     circles = cv2.HoughCircles(
-        prep.signal, method, dp=cfg.dp, minDist=max(cfg.min_dist_px / s, 1.0),
+        image, method, dp=cfg.dp, minDist=max(cfg.min_dist_px / s, 1.0),
         param1=cfg.param1, param2=cfg.param2,
         minRadius=int(np.floor(cfg.min_radius_px / s)),
         maxRadius=int(np.ceil(cfg.max_radius_px / s)))
     if circles is None:
         return []
-    delta = cfg.delta_px / s
-    return [make_candidate(prep, float(x), float(y), float(r), delta, n_sectors)
+    delta = cfg.delta_px / prep.scale
+    off = (f - 1) / 2.0
+    return [make_candidate(prep, float(x) * f + off, float(y) * f + off, float(r) * f, delta,
+                           n_sectors)
             for x, y, r in circles[0, : cfg.max_candidates, :3]]
 
 

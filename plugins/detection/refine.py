@@ -3,8 +3,9 @@
 The Hough accumulator places circles from edge votes, and on attenuating lesions (bright top,
 darker bottom, acoustic shadow below) or in speckle its centre and radius are often off by a
 few millimetres. Here the edge is located along ``directions`` rays from the candidate centre:
-in each angular sector, the radius at which the sector's ring mean falls most steeply (rises,
-in hypoechoic mode) between ``lo·r`` and ``hi·r``. A least-squares circle through those edge
+in each direction, the radius at which the radial profile (a polar resampling of the image,
+averaged over the direction's rays) falls most steeply (rises, in hypoechoic mode) between
+``lo·r`` and ``hi·r``. A least-squares circle through those edge
 points — refitted once without the worst third of them — replaces the candidate if it is
 plausible (radius within ``[lo, hi]·r``, centre moved by less than ``r/2``).
 
@@ -13,12 +14,14 @@ All lengths are working-resolution pixels.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from autobiopsy.plugins.detection.rings import BIN_PX, radial_profile
-
 FloatArray = NDArray[np.float64]
+
+RAYS_PER_DIRECTION = 4
+"""Polar rays averaged into one edge direction."""
 
 
 def fit_circle(points: FloatArray) -> tuple[float, float, float] | None:
@@ -28,7 +31,10 @@ def fit_circle(points: FloatArray) -> tuple[float, float, float] | None:
     x, y = points[:, 0], points[:, 1]
     A = np.column_stack([x, y, np.ones(len(x))])
     b = x * x + y * y
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    try:  # normal equations of the 3-parameter linear fit (cheaper than lstsq)
+        sol = np.linalg.solve(A.T @ A, A.T @ b)
+    except np.linalg.LinAlgError:
+        return None
     cx, cy = sol[0] / 2.0, sol[1] / 2.0
     r2 = sol[2] + cx * cx + cy * cy
     if not np.isfinite(r2) or r2 <= 0:
@@ -37,37 +43,50 @@ def fit_circle(points: FloatArray) -> tuple[float, float, float] | None:
 
 
 def edge_points(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float, y: float,
-                r: float, sign: float, directions: int = 16, lo: float = 0.5,
+                r: float, sign: float, directions: int = 12, lo: float = 0.5,
                 hi: float = 1.6, step_px: float = 1.0) -> FloatArray:
-    """Edge point (x, y) per direction around (x, y): where the sector's ring mean drops most
-    steeply (``sign`` −1: rises) between ``lo·r`` and ``hi·r``. Directions without a valid drop
-    are left out; returns (K, 2)."""
+    """Edge point (x, y) per direction around (x, y): where the direction's radial profile
+    drops most steeply (``sign`` −1: rises) between ``lo·r`` and ``hi·r``. The profiles come
+    from a polar resampling (``cv2.warpPolar``, :data:`RAYS_PER_DIRECTION` rays averaged per
+    direction); directions without a valid drop are left out. Returns (K, 2)."""
     reach = hi * r + 2.0 * step_px
-    p = radial_profile(level, valid, (x, y), reach, directions)
-    k = max(1, round(step_px / BIN_PX))
-    cols = np.arange(0, p.sums.shape[1], k)
-    s = np.diff(p.sums[:, cols], axis=1)
-    n = np.diff(p.counts[:, cols], axis=1)
-    mean = np.divide(s, n, out=np.full(s.shape, np.nan), where=n > 0)  # ring j: [j, j+1)·step
-    radii = (np.arange(mean.shape[1]) + 0.5) * k * BIN_PX
-    drop = sign * (mean[:, :-2] - mean[:, 2:])  # drop across ring j+1, centred at radii[j+1]
+    n_r = max(int(np.ceil(reach / step_px)), 4)
+    per = RAYS_PER_DIRECTION
+    n_a = directions * per
+    flags = cv2.INTER_LINEAR | cv2.WARP_POLAR_LINEAR | cv2.WARP_FILL_OUTLIERS
+    h, w = level.shape
+    x0, y0 = max(int(x - reach) - 1, 0), max(int(y - reach) - 1, 0)
+    x1, y1 = min(int(x + reach) + 2, w), min(int(y + reach) + 2, h)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return np.zeros((0, 2))
+    centre = (float(x - x0), float(y - y0))
+    src = level[y0:y1, x0:x1].astype(np.float32)
+    mask = valid[y0:y1, x0:x1].astype(np.float32)
+    polar = cv2.warpPolar(src, (n_r, n_a), centre, reach, flags)
+    inside = cv2.warpPolar(mask, (n_r, n_a), centre, reach, flags)
+    polar = np.where(inside > 0.5, polar, np.nan).reshape(directions, per, n_r)
+    with np.errstate(invalid="ignore"):
+        counts = np.sum(np.isfinite(polar), axis=1)
+        mean = np.where(counts >= per // 2, np.nansum(polar, axis=1) / np.maximum(counts, 1),
+                        np.nan)
+    radii = np.arange(n_r) * (reach / n_r)  # warpPolar: column j at radius j·reach/n_r
+    drop = sign * (mean[:, :-2] - mean[:, 2:])  # drop across sample j + 1
     centres = radii[1:-1]
     window = (centres >= lo * r) & (centres <= hi * r)
     if not window.any():
         return np.zeros((0, 2))
-    drop = np.where(window[None, :], drop, -np.inf)
-    drop = np.nan_to_num(drop, nan=-np.inf)
+    drop = np.where(window[None, :] & np.isfinite(drop), drop, -np.inf)
     best = np.argmax(drop, axis=1)
-    ok = np.isfinite(drop[np.arange(directions), best]) & (
-        drop[np.arange(directions), best] > 0)
-    angles = -np.pi + (np.arange(directions) + 0.5) * (2.0 * np.pi / directions)
+    value = drop[np.arange(directions), best]
+    ok = np.isfinite(value) & (value > 0)
+    angles = (np.arange(directions) * per + (per - 1) / 2.0) * (2.0 * np.pi / n_a)
     rho = centres[best]
     pts = np.column_stack([x + rho * np.cos(angles), y + rho * np.sin(angles)])
     return pts[ok]
 
 
 def refine_circle(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float, y: float,
-                  r: float, sign: float, directions: int = 16, lo: float = 0.5,
+                  r: float, sign: float, directions: int = 12, lo: float = 0.5,
                   hi: float = 1.6, r_max: float = np.inf) -> tuple[float, float, float] | None:
     """The refined circle (x, y, r), or None when the edge does not support a plausible one
     (also when its radius exceeds ``r_max``)."""
@@ -78,7 +97,7 @@ def refine_circle(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float
     if fit is None:
         return None
     resid = np.abs(np.hypot(pts[:, 0] - fit[0], pts[:, 1] - fit[1]) - fit[2])
-    keep = resid <= np.quantile(resid, 2.0 / 3.0)
+    keep = resid <= np.sort(resid)[(2 * len(resid)) // 3]
     if keep.sum() >= 5:
         fit = fit_circle(pts[keep]) or fit
     cx, cy, rr = fit

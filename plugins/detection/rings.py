@@ -22,7 +22,7 @@ FloatArray = NDArray[np.float64]
 
 BIN_PX = 0.5
 """Width of one radial histogram bin, pixels."""
-CENTRE_STEP_PX = 0.25
+CENTRE_STEP_PX = 0.5
 """Candidate centres are rounded to this sub-pixel step (so patch geometries can be cached)."""
 
 
@@ -97,7 +97,7 @@ class RadialProfile:
 @dataclass(frozen=True)
 class _Geometry:
     bins: NDArray[np.intp]  # (P, P) flat bin of each patch pixel
-    totals: FloatArray  # (S, K) pixels per bin
+    totals: FloatArray  # (S, K + 1) cumulative pixels per bin
     size: int  # number of flat bins (S · (K + 1))
     nbins: int  # K
 
@@ -117,7 +117,9 @@ def _geometry(reach: int, fx: float, fy: float, nbins: int, n_sectors: int) -> _
     size = n_sectors * (nbins + 1)
     totals = np.bincount(bins.ravel(), minlength=size).reshape(n_sectors, nbins + 1)
     bins.setflags(write=False)
-    return _Geometry(bins, totals[:, :nbins].astype(np.float64), size, nbins)
+    cumulative = _cumulative(totals[:, :nbins].astype(np.float64))
+    cumulative.setflags(write=False)
+    return _Geometry(bins, cumulative, size, nbins)
 
 
 def _cumulative(a: FloatArray) -> FloatArray:
@@ -153,7 +155,7 @@ def radial_profile(
     cx, cy = round(float(center_xy[0]) * q) / q, round(float(center_xy[1]) * q) / q
     ix, iy = round(cx), round(cy)
     reach = int(np.ceil(max_radius_px)) + 1
-    nbins = int(np.ceil(max_radius_px / BIN_PX)) + 1
+    nbins = int(np.ceil((reach - 1) / BIN_PX)) + 1  # a function of reach: fewer geometries
     geo = _geometry(reach, cx - ix, cy - iy, nbins, n_sectors)
     x0, y0 = ix - reach, iy - reach
     cx0, cx1 = max(x0, 0), min(ix + reach + 1, w)
@@ -161,7 +163,7 @@ def radial_profile(
     shape = (n_sectors, nbins + 1)
     if cx1 <= cx0 or cy1 <= cy0:
         zeros = np.zeros((n_sectors, nbins))
-        return RadialProfile(_cumulative(zeros), _cumulative(zeros), _cumulative(geo.totals))
+        return RadialProfile(_cumulative(zeros), _cumulative(zeros), geo.totals)
     sub_bins = geo.bins[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
     sub_valid = valid[cy0:cy1, cx0:cx1]
     patch = image[cy0:cy1, cx0:cx1]
@@ -172,5 +174,4 @@ def radial_profile(
     sums = np.bincount(sel, weights=vals, minlength=geo.size).reshape(shape)[:, :nbins]
     counts = np.bincount(sel, minlength=geo.size).reshape(shape)[:, :nbins]
     return RadialProfile(_cumulative(sums.astype(np.float64)),
-                         _cumulative(counts.astype(np.float64)),
-                         _cumulative(geo.totals))
+                         _cumulative(counts.astype(np.float64)), geo.totals)

@@ -51,8 +51,9 @@ def test_cir_keeps_the_lesion_and_rejects_the_echo_ring(seed):
 @pytest.mark.parametrize("seed", [20, 21, 22])
 def test_speckle_alone_gives_hough_circles_but_no_cir_detection(seed):
     img = to_image(speckle_db(seed))
-    assert len(autobiopsy.create("detector", "hough").detect(frame(img))) >= 1
-    assert autobiopsy.create("detector", "cht-cir").detect(frame(img)) == []
+    sensitive = {"param1": 12.0, "param2": 8.0}  # the same, sensitive Hough step for both
+    assert len(autobiopsy.create("detector", "hough", **sensitive).detect(frame(img))) >= 3
+    assert autobiopsy.create("detector", "cht-cir", **sensitive).detect(frame(img)) == []
 
 
 @pytest.mark.parametrize("seed", [10, 11])
