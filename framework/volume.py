@@ -102,7 +102,7 @@ def compound(
         frames: frames with ``probe_pose`` set (frames without one are skipped).
         voxel_m: voxel edge, metres.
         pixel_stride: use every n-th pixel along x and y; None picks the largest stride whose
-            pixel step is at most half a voxel.
+            pixel step is at most one voxel.
         bounds: (lower, upper) corners of the grid in B, metres; default: all frames' extent.
         ignore_zero: skip pixels of value 0 (outside the imaged sector).
         chunk_frames: frames accumulated per pass (bounds the memory of the index arrays).
@@ -129,27 +129,35 @@ def compound(
     sums = np.zeros(nvox)
     hits = np.zeros(nvox, dtype=np.int64)
     grids: dict[tuple[tuple[int, int], int, tuple[float, float], tuple[float, float]],
-                tuple[FloatArray, NDArray[np.int64], NDArray[np.int64]]] = {}
+                tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]] = {}
     for start in range(0, len(posed), chunk_frames):
         flat_parts: list[NDArray[np.int64]] = []
         value_parts: list[FloatArray] = []
         for f in posed[start : start + chunk_frames]:
-            stride = pixel_stride or max(1, int(voxel_m * 1000.0 / (2.0 * min(f.spacing_mm))))
+            stride = pixel_stride or max(1, int(voxel_m * 1000.0 / min(f.spacing_mm) + 1e-9))
             key = (f.image.shape, stride, f.spacing_mm, f.origin_px)
             if key not in grids:
                 px = _pixel_grid(f.image.shape, stride)
-                grids[key] = (pixels_to_probe(px, f.spacing_mm, f.origin_px),
+                grids[key] = (pixels_to_probe(px, f.spacing_mm, f.origin_px).astype(np.float32),
                               px[:, 0].astype(np.int64), px[:, 1].astype(np.int64))
             pts_u, xs, ys = grids[key]
             assert f.probe_pose is not None
-            values = f.image[ys, xs].astype(np.float64)
+            values = f.image[ys, xs]
             keep = values > 0 if ignore_zero else np.ones(len(values), dtype=bool)
-            pts_b = f.probe_pose.apply(pts_u[keep])
-            idx = np.rint((pts_b - origin) / voxel_m).astype(np.int64)
-            inside = np.all((idx >= 0) & (idx < dims), axis=1)
-            idx = idx[inside]
-            flat_parts.append((idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2])
-            value_parts.append(values[keep][inside])
+            # Voxel indices directly, (R·p + t − origin) / voxel: image pixels have y_U = 0, so
+            # each index is a·x_U + b·z_U + c (element-wise float32; no (N, 3) matmul).
+            T = f.probe_pose.matrix
+            R = (T[:3, :3] / voxel_m).astype(np.float32)
+            off = ((T[:3, 3] - origin) / voxel_m).astype(np.float32)
+            xu, zu = pts_u[keep, 0], pts_u[keep, 2]
+            inside = np.ones(len(xu), dtype=bool)
+            flat = np.zeros(len(xu), dtype=np.int64)
+            for k in range(3):
+                ik = np.rint(R[k, 0] * xu + R[k, 2] * zu + off[k]).astype(np.int64)
+                inside &= (ik >= 0) & (ik < dims[k])
+                flat = flat * dims[k] + ik
+            flat_parts.append(flat[inside])
+            value_parts.append(values[keep][inside].astype(np.float64))
         flat = np.concatenate(flat_parts)
         sums += np.bincount(flat, weights=np.concatenate(value_parts), minlength=nvox)
         hits += np.bincount(flat, minlength=nvox)
