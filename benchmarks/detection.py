@@ -153,10 +153,13 @@ def score(detector: Any, samples: list[Sample], spacing_mm: float) -> dict[str, 
     tp = fp = fn = 0
     errors: list[float] = []
     times: list[float] = []
+    cpu: list[float] = []
     for s in samples:
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         dets = detector.detect(s.frame)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         present = [t for t in s.truth if t.present]
         partial = [t for t in s.truth if not t.present]
         used: set[int] = set()
@@ -185,6 +188,7 @@ def score(detector: Any, samples: list[Sample], spacing_mm: float) -> dict[str, 
         "centre_error_mm_mean": float(np.mean(errors)) if errors else None,
         "centre_error_mm_median": float(np.median(errors)) if errors else None,
         "ms_median": float(np.median(times) * 1e3) if times else None,
+        "cpu_ms_median": float(np.median(cpu) * 1e3) if cpu else None,
         "_times_ms": [t * 1e3 for t in times],
     }
 
@@ -229,6 +233,16 @@ def run(sizes: tuple[float, ...] = SIZES_MM, noises: tuple[str, ...] = tuple(NOI
             med = {name: float(np.median(v)) for name, v in times.items()}
             summary[f"{noise}/ms_median"] = med
             summary[f"{noise}/ms_ratio_cht-cir_vs_hough"] = med["cht-cir"] / med["hough"]
+    key = "default/cht-cir/>=10mm"
+    if key in summary and "default/ms_median" in summary:
+        cir, hough = summary[key], summary["default/hough/>=10mm"]
+        summary["criteria"] = {
+            "cht-cir precision >= 0.95 (>= 10 mm, default noise)": cir["precision"] >= 0.95,
+            "cht-cir recall >= 0.9 (>= 10 mm, default noise)": cir["recall"] >= 0.9,
+            "hough precision far lower (< 0.5)": hough["precision"] < 0.5,
+            "cht-cir median <= 4 ms per frame (default noise)":
+                summary["default/ms_median"]["cht-cir"] <= 4.0,
+        }
     for c in cells:
         del c["_times_ms"]
     return {
@@ -259,6 +273,9 @@ def print_table(results: dict[str, Any]) -> None:
             print(f"{key:<28} precision {val['precision']:.3f}  recall {val['recall']:.3f}  "
                   f"({val['tp']} TP, {val['fp']} FP, {val['fn']} FN over {val['frames']} "
                   "frames)")
+        elif key == "criteria":
+            for name, ok in val.items():
+                print(f"{'criterion':<28} {'PASS' if ok else 'FAIL'}  {name}")
         elif isinstance(val, dict):
             print(f"{key:<28} " + "  ".join(f"{k} {v:.2f} ms" for k, v in val.items()))
         else:

@@ -22,10 +22,11 @@ acoustic shadows:
   direction). A circle on a straight bright/dark boundary (a shadow edge, scan lines out of
   contact, the sector border) shows the drop on one side only. Comparing each ring sector with
   its own wedge keeps attenuating lesions, whose lower half is darker than their top but
-  still brighter than the shadow below. The sectors facing the probe (within ±45° of the
-  image's −y, against the beam) must pass in any case (``require_upbeam``): above a lesion
-  the tissue is untouched by its shadow, while a bright band left between two shadows has no
-  drop there.
+  still brighter than the shadow below. The sectors along the beam axis (within ±45° of the
+  image's ±y) must pass in any case (``require_axial``): axial resolution is the sharpest
+  (lateral blur and neighbouring shadows weaken the side sectors), the tissue above a lesion
+  is untouched by its shadow, and a bright band left between two shadows has no drop above
+  or below it.
 * **From the centre** — the inner disc ``d < inner_fraction·r`` must not be darker than the
   rest of the circle by more than ``centre_tolerance_db``: an echo ring (bright
   circumference, ordinary interior) circled at its outer edge fails.
@@ -76,7 +77,7 @@ class ChtCirConfig(HoughConfig):
         sectors: angular sectors of the all-around test (1: whole rings only).
         min_sector_fraction: share of the sectors that must show the drop.
         sector_contrast_db: margin of the per-sector inequalities, dB.
-        require_upbeam: the sectors facing the probe (−y ± 45°) must pass.
+        require_axial: the sectors along the beam axis (±y ± 45°) must pass.
         prescreen_fraction: share of ``min_contrast_db`` a Hough circle needs on the whole
             rings to be refined and tested at all.
         refine: re-fit candidates to the lesion edge before the test (:mod:`.refine`).
@@ -93,9 +94,9 @@ class ChtCirConfig(HoughConfig):
     inner_fraction: float = Field(default=0.5, ge=0.0, lt=1.0)
     centre_tolerance_db: float = Field(default=1.0, ge=0.0)
     sectors: int = Field(default=8, ge=1, le=64)
-    min_sector_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
+    min_sector_fraction: float = Field(default=0.625, ge=0.0, le=1.0)
     sector_contrast_db: float = Field(default=1.5, ge=0.0)
-    require_upbeam: bool = True
+    require_axial: bool = True
     prescreen_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
     refine: bool = True
     refine_directions: int = Field(default=12, ge=6, le=64)
@@ -146,15 +147,17 @@ def passes_cir(prep: Prepared, c: Candidate, delta: float, cfg: ChtCirConfig) ->
     if cfg.min_sector_fraction <= 0 or p.n_sectors == 1:
         return True
     passed = sector_passes(prep, c, delta, cfg.sector_contrast_db, cfg.min_valid_fraction)
-    if cfg.require_upbeam and not passed[upbeam_sectors(p.n_sectors)].all():
+    if cfg.require_axial and not passed[axial_sectors(p.n_sectors)].all():
         return False
     return bool(passed.sum() >= cfg.min_sector_fraction * p.n_sectors - 1e-9)
 
 
-def upbeam_sectors(n_sectors: int) -> np.ndarray:
-    """Indices of the sectors whose middle lies within 45° of −y (towards the probe)."""
+def axial_sectors(n_sectors: int) -> np.ndarray:
+    """Indices of the sectors whose middle lies within 45° of −y (towards the probe) or +y
+    (along the beam)."""
     mids = -np.pi + (np.arange(n_sectors) + 0.5) * (2.0 * np.pi / n_sectors)
-    return np.flatnonzero(np.abs(mids + np.pi / 2.0) <= np.pi / 4.0 + 1e-9)
+    off = np.abs(np.abs(mids) - np.pi / 2.0)
+    return np.flatnonzero(off <= np.pi / 4.0 + 1e-9)
 
 
 def suppress_overlaps(kept: list[Candidate], strength: list[float]) -> list[Candidate]:

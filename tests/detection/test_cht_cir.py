@@ -10,9 +10,9 @@ from autobiopsy.errors import DetectionFailed
 from autobiopsy.model import UltrasoundFrame
 from autobiopsy.plugins.detection.cht_cir import (
     ChtCirConfig,
+    axial_sectors,
     passes_cir,
     sector_passes,
-    upbeam_sectors,
 )
 from autobiopsy.plugins.detection.hough import HoughConfig, make_candidate, prepare
 from autobiopsy.plugins.detection.rings import radial_profile
@@ -116,7 +116,7 @@ def test_whole_ring_test_alone_accepts_a_boundary_the_sector_test_rejects():
     assert 0 < passed.sum() < cfg.sectors  # only the sectors facing the dark side
 
 
-def test_bright_band_between_shadows_fails_the_upbeam_sectors():
+def test_bright_band_between_shadows_fails_the_axial_sectors():
     img = np.full((256, 256), 120, np.uint8)
     img[130:, :100] = 40
     img[130:, 156:] = 40  # two shadows; a bright band between them below y = 130
@@ -126,10 +126,13 @@ def test_bright_band_between_shadows_fails_the_upbeam_sectors():
     prep = prepare(img, cfg)
     cand = make_candidate(prep, 128.0, 175.0, 24.0, cfg.delta_px, cfg.sectors)
     passed = sector_passes(prep, cand, cfg.delta_px, cfg.sector_contrast_db, 0.5)
-    assert not passed[upbeam_sectors(cfg.sectors)].any()
+    axial = axial_sectors(cfg.sectors)
+    mids = -np.pi + (axial + 0.5) * (2 * np.pi / cfg.sectors)
+    assert not passed[axial[mids < 0]].any()  # no drop towards the probe
+    assert passed[axial[mids > 0]].all()  # the dark layer below does drop
     assert not passes_cir(prep, cand, cfg.delta_px, cfg)
     assert passes_cir(prep, cand, cfg.delta_px,
-                      cfg.model_copy(update={"require_upbeam": False}))
+                      cfg.model_copy(update={"require_axial": False}))
 
 
 def test_radial_profile_disc_and_ring_means():
