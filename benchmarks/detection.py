@@ -19,6 +19,11 @@ Noise levels (the error model's ultrasound terms): ``none`` (the perfect model: 
 noise or clutter), ``default`` (speckle, −45 dB electronic noise, echo clutter 1) and ``high``
 (speckle, −35 dB, clutter 2.5).
 
+A second part scans one lesion per size with an elevational sweep of probe poses (0.5 mm
+steps, true poses), detects with ``cht-cir``, lifts the target pixels to B and clusters them
+with ``dbscan``, and reports the centroid error against the phantom's lesion centre
+(``none`` noise is the perfect error model's ultrasound).
+
 Run:  .venv/bin/python benchmarks/detection.py [--frames 60] [--json out.json] [--tiny]
 """
 
@@ -40,6 +45,7 @@ from autobiopsy import transforms as tf
 from autobiopsy.hardware.sim.error_model import UltrasoundNoise
 from autobiopsy.hardware.sim.phantom import Phantom, PhantomConfig
 from autobiopsy.hardware.sim.ultrasound_model import BModeSimulator
+from autobiopsy.imaging import detections_to_points
 from autobiopsy.model import Pose, UltrasoundFrame
 
 NOISE_LEVELS: dict[str, UltrasoundNoise] = {
@@ -245,14 +251,57 @@ def run(sizes: tuple[float, ...] = SIZES_MM, noises: tuple[str, ...] = tuple(NOI
         }
     for c in cells:
         del c["_times_ms"]
+    scan_noises = tuple(n for n in ("none", "default") if n in noises) or noises[:1]
+    scans = scan_centroids(tuple(x for x in sizes if x >= 10.0) or sizes[-1:], scan_noises, seed)
+    perfect_scans = [sc for sc in scans if sc["noise"] == "none"]
+    if perfect_scans and "criteria" in summary:
+        summary["criteria"]["perfect-model scan centroids within 1 mm"] = all(
+            sc["centroid_error_mm"] is not None and sc["centroid_error_mm"] < 1.0
+            for sc in perfect_scans)
     return {
         "benchmark": "detection",
         "settings": {"sizes_mm": list(sizes), "noise": list(noises), "frames_per_cell": frames,
                      "seed": seed, "detectors": list(DETECTORS),
                      "image": "512x512 at 0.2 mm", "python": platform.python_version()},
         "cells": cells,
+        "scans": scans,
         "summary": summary,
     }
+
+
+def scan_centroids(sizes: tuple[float, ...], noises: tuple[str, ...],
+                   seed: int = 0) -> list[dict[str, Any]]:
+    """Centroid error of one lesion per size from an elevational sweep (detect, lift, cluster)."""
+    detector = autobiopsy.create("detector", "cht-cir")
+    clusterer = autobiopsy.create("clusterer", "dbscan")
+    out = []
+    for size in sizes:
+        cfg = PhantomConfig(lesion_offsets_m=[(0.006, -0.005, 0.05)],
+                            lesion_diameters_m=[size / 1000.0])
+        phantom = Phantom(cfg, seed=seed)
+        les = phantom.lesions[0]
+        half = les.radius_m + 0.004
+        ys = np.arange(les.center[1] - half, les.center[1] + half, 0.0005)
+        for noise in noises:
+            sim = BModeSimulator(noise=NOISE_LEVELS[noise], seed=seed + 2)
+            points = []
+            for k, y in enumerate(ys):
+                T = probe_pose(phantom, les.center[0] - 0.003, float(y), 0.0)
+                frame = UltrasoundFrame(image=sim.render(phantom.tissue, T), index=k,
+                                        probe_pose=Pose(matrix=T, parent="B", child="U"))
+                points.append(detections_to_points(frame, detector.detect(frame)))
+            cloud = np.concatenate(points)
+            result = clusterer.cluster(cloud)
+            err = None
+            if result.lesions:
+                best = min(result.lesions,
+                           key=lambda c: float(np.linalg.norm(c.centroid - les.center)))
+                err = (best.centroid - les.center) * 1000.0
+            out.append({"size_mm": size, "noise": noise, "frames": len(ys),
+                        "points": len(cloud), "lesions": len(result.lesions),
+                        "centroid_error_mm": None if err is None else float(np.linalg.norm(err)),
+                        "centroid_error_xyz_mm": None if err is None else err.tolist()})
+    return out
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -267,6 +316,14 @@ def print_table(results: dict[str, Any]) -> None:
               f"{c['lesions']:>7} {c['precision']:>6.3f} {c['recall']:>6.3f} "
               f"{c['fp_per_frame']:>6.2f} {_fmt(c['centre_error_mm_mean'], '7.2f')} "
               f"{_fmt(c['ms_median'], '6.2f')}")
+    print()
+    print(f"{'scan':>5} {'noise':>8} {'frames':>6} {'points':>7} {'lesions':>7} "
+          f"{'centroid error mm':>18}")
+    for sc in results["scans"]:
+        xyz = sc["centroid_error_xyz_mm"]
+        xyz_txt = "" if xyz is None else "(" + ", ".join(f"{v:+.2f}" for v in xyz) + ")"
+        print(f"{sc['size_mm']:>5.0f} {sc['noise']:>8} {sc['frames']:>6} {sc['points']:>7} "
+              f"{sc['lesions']:>7} {_fmt(sc['centroid_error_mm'], '8.2f')} {xyz_txt}")
     print()
     for key, val in results["summary"].items():
         if isinstance(val, dict) and "precision" in val:
