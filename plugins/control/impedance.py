@@ -98,6 +98,7 @@ class ImpedanceController(KinematicController):
         self._K = np.array([c.stiffness_trans_n_per_m] * 3 + [c.stiffness_rot_nm_per_rad] * 3)
         self._K_sqrt = np.sqrt(self._K)
         self._D = np.zeros((6, 6))  # Cartesian damping matrix, from Λ(q)
+        self._W: FloatArray = np.eye(6)  # (J Jᵀ + εI)⁻¹ for the null-space projection
         self._D_age = math.inf  # seconds since the damping was computed
         self._kn = c.stiffness_null
         self._dn = 2.0 * math.sqrt(c.stiffness_null)
@@ -242,14 +243,15 @@ class ImpedanceController(KinematicController):
         self._D_age += dt
         if self._D_age >= self.config.inertia_update_s:
             self._D = self.damping_matrix(J, M, dt)
+            self._W = np.asarray(np.linalg.inv(J @ J.T + self._reg6), dtype=np.float64)
             self._D_age = 0.0
         dq_rel = dq - dq_ref
         tau = J.T @ (self._K * e - self._D @ (J @ dq_rel))
         if self._kn > 0:
-            # (I − Jᵀ (J Jᵀ)⁻¹ J) · M (k_n (q_n − q) − d_n q̇), without forming the projector.
+            # (I − Jᵀ (J Jᵀ)⁻¹ J) · M (k_n (q_n − q) − d_n q̇), without forming the projector;
+            # (J Jᵀ)⁻¹ is refreshed with the damping (it changes slowly).
             y = M @ (self._kn * (q_null - q) - self._dn * dq_rel)
-            JJt = J @ J.T + self._reg6
-            tau += y - J.T @ np.linalg.solve(JJt, J @ y)
+            tau += y - J.T @ (self._W @ (J @ y))
         tau += terms.nle + M @ ddq_ref
         return np.minimum(np.maximum(tau, -tau_max), tau_max)
 
