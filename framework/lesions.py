@@ -26,6 +26,7 @@ __all__ = [
     "bounded_downsample",
     "check_points",
     "lesions_from_labels",
+    "merge_close_clusters",
     "voxel_downsample",
 ]
 
@@ -103,6 +104,38 @@ def bounded_downsample(points: ArrayLike, voxel_m: float, max_points: int) -> Do
         voxel *= np.sqrt(2.0)
         ds = voxel_downsample(p, voxel)
     return ds
+
+
+def merge_close_clusters(points: ArrayLike, labels: ArrayLike, distance_m: float) -> IntArray:
+    """Labels with every two clusters whose nearest points lie within ``distance_m`` merged
+    (transitively; noise, -1, untouched). A swept scan images a lesion in slices one frame
+    spacing apart, which a density clusterer may otherwise return as separate clusters."""
+    from scipy.spatial import cKDTree
+
+    p = check_points(points)
+    lab = np.asarray(labels).astype(np.int64).reshape(-1).copy()
+    ids = [int(k) for k in np.unique(lab[lab >= 0])]
+    if distance_m <= 0 or len(ids) < 2:
+        return lab
+    trees = {k: cKDTree(p[lab == k]) for k in ids}
+    parent = {k: k for k in ids}
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            if root(a) == root(b):
+                continue
+            d, _ = trees[a].query(trees[b].data, k=1, distance_upper_bound=distance_m)
+            if np.any(np.isfinite(d)):
+                parent[root(b)] = root(a)
+    for k in ids:
+        lab[lab == k] = root(k)
+    return lab
 
 
 def lesions_from_labels(

@@ -22,12 +22,19 @@ class DbscanConfig(VoxelConfig):
     """Parameters of ``dbscan``.
 
     Attributes:
-        eps_mm: ε, the neighbourhood radius, millimetres.
+        eps_mm: ε, the neighbourhood radius, millimetres. A swept scan images a lesion in
+            slices one frame spacing apart, so ε must exceed that spacing (and stay below
+            the gap between lesions).
         min_samples: γ, the (weighted) number of points within ε that makes a core point.
         weighted: weight each voxel by the raw points it stands for (False: count voxels).
+        voxel_mm: as in :class:`~.common.VoxelConfig`; 2 mm here (ε/3): the work per point
+            grows with the number of voxels within ε, and the weighted centroids do not
+            depend on the voxel size.
     """
 
-    eps_mm: float = Field(default=2.5, gt=0.0)
+    voxel_mm: float = Field(default=2.0, ge=0.0)
+
+    eps_mm: float = Field(default=6.0, gt=0.0)
     min_samples: int = Field(default=20, ge=1)
     weighted: bool = True
 

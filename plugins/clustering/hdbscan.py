@@ -4,6 +4,12 @@ Works on the same voxel-averaged points as ``dbscan`` (HDBSCAN takes no sample w
 ``min_cluster_size`` counts voxels). Membership strength is HDBSCAN's ``probabilities_``;
 HDBSCAN attaches sparse outliers near a cluster to it with a low strength, so points below
 ``min_probability`` are reported as noise (they would otherwise stretch the lesion's extent).
+
+A swept scan images each lesion in slices one frame spacing apart, and HDBSCAN tends to return
+each slice as a cluster of its own; clusters whose nearest points are within ``merge_mm`` are
+therefore merged afterwards (:func:`autobiopsy.lesions.merge_close_clusters`). (scikit-learn
+1.9's own ``cluster_selection_epsilon`` fails with numpy 2.4 — "only 0-dimensional arrays can be
+converted to Python scalars" — so it is not used.)
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 from sklearn.cluster import HDBSCAN
 
-from autobiopsy.lesions import Downsampled
+from autobiopsy.lesions import Downsampled, merge_close_clusters
 from autobiopsy.plugins.clustering.common import VoxelClusterer, VoxelConfig
 
 
@@ -23,14 +29,15 @@ class HdbscanConfig(VoxelConfig):
     Attributes:
         min_cluster_size: smallest cluster, in clustered (voxel) points.
         min_samples: neighbours that make a core point (None: ``min_cluster_size``).
-        cluster_selection_epsilon_mm: clusters closer than this are merged, millimetres.
+        merge_mm: clusters whose nearest points are closer than this are merged, millimetres
+            (at least the spacing between scan frames; below the gap between lesions).
         allow_single_cluster: allow the whole set to be one cluster (a scan with one lesion).
         min_probability: cluster members with a lower membership strength become noise.
     """
 
     min_cluster_size: int = Field(default=15, ge=2)
     min_samples: int | None = Field(default=None, ge=1)
-    cluster_selection_epsilon_mm: float = Field(default=0.0, ge=0.0)
+    merge_mm: float = Field(default=6.0, ge=0.0)
     allow_single_cluster: bool = True
     min_probability: float = Field(default=0.2, ge=0.0, le=1.0)
 
@@ -46,11 +53,10 @@ class HdbscanClusterer(VoxelClusterer):
         if n < max(cfg.min_cluster_size, cfg.min_samples or 0, 2):
             return np.full(n, -1, dtype=np.int64), np.zeros(n)
         model = HDBSCAN(min_cluster_size=cfg.min_cluster_size, min_samples=cfg.min_samples,
-                        cluster_selection_epsilon=cfg.cluster_selection_epsilon_mm / 1000.0,
                         allow_single_cluster=cfg.allow_single_cluster, copy=True)
         labels = model.fit_predict(ds.points).astype(np.int64)
         probs = np.asarray(model.probabilities_, dtype=np.float64)
         weak = probs < cfg.min_probability
         labels[weak] = -1
         probs[weak] = 0.0
-        return labels, probs
+        return merge_close_clusters(ds.points, labels, cfg.merge_mm / 1000.0), probs
