@@ -7,7 +7,12 @@ import pytest
 
 import autobiopsy
 from autobiopsy.errors import ClusteringFailed
-from autobiopsy.lesions import bounded_downsample, lesions_from_labels, voxel_downsample
+from autobiopsy.lesions import (
+    bounded_downsample,
+    lesions_from_labels,
+    merge_close_clusters,
+    voxel_downsample,
+)
 
 CENTRES = np.array([[0.50, 0.10, 0.05], [0.56, 0.10, 0.06], [0.52, 0.16, 0.04]])
 
@@ -110,3 +115,36 @@ def test_clusterers_bounded_and_robust(name):
         clusterer.cluster(np.zeros((10, 2)))
     with pytest.raises(ClusteringFailed):
         clusterer.cluster(np.full((10, 3), np.nan))
+
+
+def slices(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Two 16 mm lesions 30 mm apart, each imaged as disc-shaped slices 4.5 mm apart (one
+    per scan frame) — how a swept scan samples them."""
+    rng = np.random.default_rng(seed)
+    centres = np.array([[0.50, 0.10, 0.05], [0.53, 0.10, 0.05]])
+    out = []
+    for c in centres:
+        for dy in (-0.00675, -0.00225, 0.00225, 0.00675):
+            rc = np.sqrt(0.008**2 - dy**2)
+            rr = rc * np.sqrt(rng.uniform(0, 1, 800))
+            th = rng.uniform(0, 2 * np.pi, 800)
+            out.append(c + np.column_stack([rr * np.cos(th), np.full(800, dy),
+                                            rr * np.sin(th)]))
+    return np.concatenate(out), centres
+
+
+@pytest.mark.parametrize("name", ["dbscan", "hdbscan"])
+def test_a_lesion_imaged_in_separate_slices_is_one_lesion(name):
+    pts, centres = slices()
+    res = autobiopsy.create("clusterer", name).cluster(pts)
+    assert len(res.lesions) == 2
+    found = np.array(sorted((les.centroid for les in res.lesions), key=lambda c: c[0]))
+    assert np.allclose(found, centres, atol=0.0005)
+
+
+def test_merge_close_clusters():
+    pts = np.array([[0, 0, 0], [0.004, 0, 0], [0.02, 0, 0], [0.5, 0, 0]], float)
+    labels = np.array([0, 1, 2, -1])
+    assert merge_close_clusters(pts, labels, 0.005).tolist() == [0, 0, 2, -1]
+    assert merge_close_clusters(pts, labels, 0.02).tolist() == [0, 0, 0, -1]
+    assert merge_close_clusters(pts, labels, 0.0).tolist() == [0, 1, 2, -1]
