@@ -3,10 +3,11 @@ contact-force loop along the probe axis.
 
 Torque law (arm with ``Capability.JOINT_TORQUE``), per control period::
 
-    e   = [p_sp − p ; log(R_sp Rᵀ)]                       pose error of the probe (B)
-    τ   = Jᵀ (K e − D J q̇)                                 Cartesian spring-damper
-        + (I − Jᵀ J⁺ᵀ) M(q) (k_n (q_n − q) − 2√k_n q̇)      null-space posture, scaled by M
-        + c(q, q̇) + g(q)                                   pinocchio nonLinearEffects
+    e   = [p_sp − p ; log(R_sp Rᵀ)]                        pose error of the probe (B)
+    v   = q̇ − q̇_ref                                        velocity relative to the set-point
+    τ   = Jᵀ (K e − D J v)                                  Cartesian spring-damper
+        + (I − Jᵀ (J Jᵀ)⁻¹ J) M(q) (k_n (q_n − q) − 2√k_n v) null-space posture, scaled by M
+        + M(q) q̈_ref + c(q, q̇) + g(q)                     feed-forward, pinocchio nle
 
 with K = diag(k_t I₃, k_r I₃) in KUKA Sunrise's ranges (0–5000 N/m, 0–300 N·m/rad) and
 D = ζ (Λ^½ K^½ + K^½ Λ^½) from the damping ratio ζ (0.1–1.0) and the task-space inertia
