@@ -86,3 +86,20 @@ def test_scan_centroid_with_the_perfect_error_model_within_1_mm(tmp_path, diamet
     marks = read_markups(write_markups(tmp_path / "lesions.mrk.json",
                                        {"lesion-0": lesion.centroid}))
     assert np.allclose(marks["lesion-0"], lesion.centroid)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_hypoechoic_mode_finds_a_cyst_in_a_speckled_frame(seed):
+    cfg = PhantomConfig(lesion_offsets_m=[(0.0, 0.0, 0.05)], lesion_diameters_m=[0.014],
+                        lesion_echogenicity=0.15, lesion_attenuation=0.1)  # dark, enhancing
+    ph = Phantom(cfg, seed=0)
+    les = ph.lesions[0]
+    sim = BModeSimulator(noise=UltrasoundNoise(), seed=seed)
+    T = probe_pose(ph, les.center[0] + 0.004 * (seed - 0.5), les.center[1])
+    f = frame_at(sim, ph, T)
+    truth_px = probe_to_pixels(tf.apply(tf.inverse(T), les.center)[None, :])[0]
+    dark = autobiopsy.create("detector", "cht-cir", polarity="hypoechoic").detect(f)
+    assert len(dark) == 1
+    assert np.hypot(*(dark[0].center_px - truth_px)) * 0.2 < 1.5
+    bright = autobiopsy.create("detector", "cht-cir").detect(f)
+    assert all(np.hypot(*(d.center_px - truth_px)) > 35 for d in bright)
