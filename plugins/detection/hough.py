@@ -194,14 +194,14 @@ def valid_region(image: NDArray[np.uint8]) -> NDArray[np.bool_]:
     zero = image == 0
     if not zero.any():
         return np.ones(image.shape, dtype=bool)
-    n, labels = cv2.connectedComponents(zero.view(np.uint8), connectivity=4)
-    if n <= 1:
-        return np.ones(image.shape, dtype=bool)
-    border = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
-    outside = np.zeros(n, dtype=bool)
-    outside[np.unique(border)] = True
-    outside[0] = False  # label 0 is the non-zero pixels
-    return ~outside[labels]
+    # One flood fill from a zero-valued frame around the image reaches exactly the zero
+    # regions that touch the border (4-connected).
+    h, w = image.shape
+    canvas = np.zeros((h + 2, w + 2), np.uint8)
+    canvas[1:-1, 1:-1] = ~zero  # 1 where there is signal, 0 where the image is 0
+    mask = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.floodFill(canvas, mask, (0, 0), 2, 0, 0, 4)
+    return np.asarray(canvas[1:-1, 1:-1] != 2)
 
 
 def smooth(image: NDArray[np.uint8], sigma_px: float) -> NDArray[np.uint8]:

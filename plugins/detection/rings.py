@@ -167,11 +167,15 @@ def radial_profile(
     sub_bins = geo.bins[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
     sub_valid = valid[cy0:cy1, cx0:cx1]
     patch = image[cy0:cy1, cx0:cx1]
+    whole = sub_bins.shape == geo.bins.shape
     if sub_valid.all():
         sel, vals = sub_bins.ravel(), patch.ravel()
     else:
+        whole = False
         sel, vals = sub_bins[sub_valid], patch[sub_valid]
     sums = np.bincount(sel, weights=vals, minlength=geo.size).reshape(shape)[:, :nbins]
+    if whole:  # every pixel of the patch is valid and inside the image: counts = totals
+        return RadialProfile(_cumulative(sums.astype(np.float64)), geo.totals, geo.totals)
     counts = np.bincount(sel, minlength=geo.size).reshape(shape)[:, :nbins]
     return RadialProfile(_cumulative(sums.astype(np.float64)),
                          _cumulative(counts.astype(np.float64)), geo.totals)
