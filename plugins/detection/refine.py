@@ -60,15 +60,20 @@ def edge_points(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float, 
     if x1 - x0 < 2 or y1 - y0 < 2:
         return np.zeros((0, 2))
     centre = (float(x - x0), float(y - y0))
+    sub_valid = valid[y0:y1, x0:x1]
+    clipped = x - reach - 1 < 0 or y - reach - 1 < 0 or x + reach + 2 > w or y + reach + 2 > h
     src = level[y0:y1, x0:x1].astype(np.float32)
-    mask = valid[y0:y1, x0:x1].astype(np.float32)
-    polar = cv2.warpPolar(src, (n_r, n_a), centre, reach, flags)
-    inside = cv2.warpPolar(mask, (n_r, n_a), centre, reach, flags)
-    polar = np.where(inside > 0.5, polar, np.nan).reshape(directions, per, n_r)
-    with np.errstate(invalid="ignore"):
-        counts = np.sum(np.isfinite(polar), axis=1)
-        mean = np.where(counts >= per // 2, np.nansum(polar, axis=1) / np.maximum(counts, 1),
-                        np.nan)
+    if not clipped and sub_valid.all():
+        num = cv2.warpPolar(src, (n_r, n_a), centre, reach, flags)
+        mean = num.reshape(directions, per, n_r).mean(axis=1)
+    else:  # normalised resampling: invalid pixels and pixels off the image carry no weight
+        mask = sub_valid.astype(np.float32)
+        num = cv2.warpPolar(src * mask, (n_r, n_a), centre, reach, flags)
+        den = cv2.warpPolar(mask, (n_r, n_a), centre, reach, flags)
+        num_d = num.reshape(directions, per, n_r).sum(axis=1)
+        den_d = den.reshape(directions, per, n_r).sum(axis=1)
+        mean = np.divide(num_d, den_d, out=np.full(num_d.shape, np.nan, np.float32),
+                         where=den_d >= 0.5 * per)
     radii = np.arange(n_r) * (reach / n_r)  # warpPolar: column j at radius j·reach/n_r
     drop = sign * (mean[:, :-2] - mean[:, 2:])  # drop across sample j + 1
     centres = radii[1:-1]
