@@ -25,6 +25,7 @@ probe wrench and the contact flag; the flange pose is the arm's own (exact) kine
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -65,6 +66,21 @@ class SimArmConfig(BaseModel):
     gravity_compensation: bool = False
 
 
+@dataclass(frozen=True)
+class _Limits:
+    """The arm's limits as arrays, gathered once (the description and config are fixed)."""
+
+    q_min: FloatArray
+    q_max: FloatArray
+    q_lo: FloatArray  # reached positions: q_min − tolerance
+    q_hi: FloatArray
+    dq_max: FloatArray  # scaled by velocity_limit_scale
+    tau_max: FloatArray
+    ws_lo: FloatArray  # (3,) workspace box
+    ws_hi: FloatArray
+    t_E_U: FloatArray  # (3,) nominal probe origin in the flange frame
+
+
 def world_from_context(context: BuildContext, what: str) -> SimWorld:
     """The shared :class:`SimWorld` of ``context`` or a :class:`ConfigError` saying how to
     get one."""
@@ -94,6 +110,7 @@ class SimArm(Arm):
         self._counts = {"position_steps": 0, "torque_steps": 0, "stops": 0}
         self._max_force = 0.0
         self._connected_wall = 0.0
+        self._limits_cache: tuple[SimWorld, _Limits] | None = None
 
     # --- properties ----------------------------------------------------------------------
     @property
@@ -116,6 +133,23 @@ class SimArm(Arm):
         """One physics step, seconds."""
         return self.world.dt
 
+    def _limits(self, world: SimWorld) -> _Limits:
+        cache = self._limits_cache
+        if cache is None or cache[0] is not world:
+            d = world.description
+            cfg = self.config
+            tol = cfg.limit_tolerance_rad
+            q_min, q_max = np.asarray(d.q_min, dtype=float), np.asarray(d.q_max, dtype=float)
+            cache = (world, _Limits(
+                q_min=q_min, q_max=q_max, q_lo=q_min - tol, q_hi=q_max + tol,
+                dq_max=np.asarray(d.dq_max, dtype=float) * cfg.velocity_limit_scale,
+                tau_max=np.asarray(d.tau_max, dtype=float),
+                ws_lo=np.asarray(cfg.workspace_lower_m, dtype=float),
+                ws_hi=np.asarray(cfg.workspace_upper_m, dtype=float),
+                t_E_U=np.array(world.tool.T_E_U.matrix[:3, 3], dtype=float)))
+            self._limits_cache = cache
+        return cache[1]
+
     # --- lifecycle -----------------------------------------------------------------------
     def _connect(self) -> None:
         world = self.world
@@ -132,13 +166,13 @@ class SimArm(Arm):
         """Track joint positions ``q`` (rad) for one step with the position servo."""
         self._require_connected()
         target = self._vector(q, "q")
-        d = self.description
-        if np.any(target < d.q_min) or np.any(target > d.q_max):
+        world = self.world
+        lim = self._limits(world)
+        if (target < lim.q_min).any() or (target > lim.q_max).any():
             self.stop()
-            bad = np.flatnonzero((target < d.q_min) | (target > d.q_max))
+            bad = np.flatnonzero((target < lim.q_min) | (target > lim.q_max))
             raise JointLimitExceeded(f"commanded joint(s) {[int(i) + 1 for i in bad]} beyond "
                                      f"their position limits: {np.round(target[bad], 4)}")
-        world = self.world
         world.command_positions(target)
         world.step(1)
         self._counts["position_steps"] += 1
@@ -149,13 +183,13 @@ class SimArm(Arm):
         ``gravity_compensation`` is set: the controller supplies it."""
         self._require_connected()
         cmd = self._vector(tau, "tau")
-        d = self.description
-        if np.any(np.abs(cmd) > d.tau_max):
+        world = self.world
+        lim = self._limits(world)
+        if (np.abs(cmd) > lim.tau_max).any():
             self.stop()
-            bad = np.flatnonzero(np.abs(cmd) > d.tau_max)
+            bad = np.flatnonzero(np.abs(cmd) > lim.tau_max)
             raise JointLimitExceeded(f"torque command on joint(s) {[int(i) + 1 for i in bad]} "
                                      f"beyond the limits: {np.round(cmd[bad], 2)} N·m")
-        world = self.world
         if self.config.gravity_compensation:
             cmd = cmd + self._gravity()
         world.command_torques(cmd)
@@ -193,59 +227,64 @@ class SimArm(Arm):
         return self._state()
 
     def _state(self) -> ArmState:
+        return self._state_and_tip()[0]
+
+    def _state_and_tip(self) -> tuple[ArmState, FloatArray]:
+        """The state and the probe tip (nominal tool) in B."""
         world = self.world
         q, dq, tau = world.joint_states()
         if world.arm_mode == "torque":
             tau = self._last_tau.copy()
         T_B_E = world.flange_pose_true()
         contact = world.contact_state()
-        force = contact.measured_force_b
-        tip = T_B_E[:3, :3] @ self.tool.T_E_U.matrix[:3, 3] + T_B_E[:3, 3]
+        tip = T_B_E[:3, :3] @ self._limits(world).t_E_U
+        tip += T_B_E[:3, 3]
+        fx, fy, fz = contact.measured_force_b.tolist()
         if contact.in_contact:
-            r = contact.point_b - tip
-            moment = np.array([r[1] * force[2] - r[2] * force[1],
-                               r[2] * force[0] - r[0] * force[2],
-                               r[0] * force[1] - r[1] * force[0]])
+            rx, ry, rz = (contact.point_b - tip).tolist()
+            wrench = np.array((fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz,
+                               rx * fy - ry * fx))
         else:
-            moment = np.zeros(3)
-        self._max_force = max(self._max_force, float(np.linalg.norm(contact.force_b)))
+            wrench = np.array((fx, fy, fz, 0.0, 0.0, 0.0))
+        tx, ty, tz = contact.force_b.tolist()
+        self._max_force = max(self._max_force, (tx * tx + ty * ty + tz * tz) ** 0.5)
         # built without re-validation: every field is produced here with the right shape
         flange = Pose.model_construct(matrix=T_B_E, parent="B", child="E")
-        return ArmState.model_construct(time_s=world.time_s, q=q, dq=dq, tau=tau,
-                                        flange_pose=flange,
-                                        wrench=np.concatenate([force, moment]),
-                                        in_contact=bool(contact.in_contact))
+        state = ArmState.model_construct(time_s=world.time_s, q=q, dq=dq, tau=tau,
+                                         flange_pose=flange, wrench=wrench,
+                                         in_contact=bool(contact.in_contact))
+        return state, tip
 
     def _checked_state(self) -> ArmState:
-        st = self._state()
-        d = self.description
-        tol = self.config.limit_tolerance_rad
-        over = (st.q < d.q_min - tol) | (st.q > d.q_max + tol)
-        if over.any():
+        st, tip = self._state_and_tip()
+        lim = self._limits(self.world)
+        q, dq = st.q, st.dq
+        if (q < lim.q_lo).any() or (q > lim.q_hi).any():
+            over = (q < lim.q_lo) | (q > lim.q_hi)
             self.stop()
             raise JointLimitExceeded(f"joint(s) {[int(i) + 1 for i in np.flatnonzero(over)]} "
                                      f"reached their position limits: "
-                                     f"{np.round(st.q[over], 4)} rad")
-        fast = np.abs(st.dq) > d.dq_max * self.config.velocity_limit_scale
+                                     f"{np.round(q[over], 4)} rad")
+        fast = np.abs(dq) > lim.dq_max
         if fast.any():
             self.stop()
             raise JointLimitExceeded(f"joint(s) {[int(i) + 1 for i in np.flatnonzero(fast)]} "
                                      f"exceed their velocity limits: "
-                                     f"{np.round(st.dq[fast], 3)} rad/s")
-        lo = np.asarray(self.config.workspace_lower_m)
-        hi = np.asarray(self.config.workspace_upper_m)
-        T = st.flange_pose.matrix
-        probe = T[:3, :3] @ self.tool.T_E_U.matrix[:3, 3] + T[:3, 3]
-        for name, pt in (("flange", T[:3, 3]), ("probe", probe)):
-            if np.any(pt < lo) or np.any(pt > hi):
-                self.stop()
-                raise WorkspaceViolation(f"{name} at {np.round(pt, 4)} m left the workspace box "
-                                         f"{lo.tolist()}..{hi.tolist()}")
+                                     f"{np.round(dq[fast], 3)} rad/s")
+        flange = st.flange_pose.matrix[:3, 3]
+        lo, hi = lim.ws_lo, lim.ws_hi
+        if ((flange < lo).any() or (flange > hi).any() or (tip < lo).any()
+                or (tip > hi).any()):
+            for name, pt in (("flange", flange), ("probe", tip)):
+                if np.any(pt < lo) or np.any(pt > hi):
+                    self.stop()
+                    raise WorkspaceViolation(f"{name} at {np.round(pt, 4)} m left the workspace "
+                                             f"box {lo.tolist()}..{hi.tolist()}")
         return st
 
     def _vector(self, value: np.ndarray, what: str) -> FloatArray:
         arr = np.asarray(value, dtype=float).reshape(-1)
-        if arr.shape != (7,) or not np.all(np.isfinite(arr)):
+        if arr.shape != (7,) or not np.isfinite(arr).all():
             self.stop()
             raise JointLimitExceeded(f"{what} must be 7 finite values, got {arr.shape}")
         return arr

@@ -143,7 +143,10 @@ class TissueContact:
         S, E = np.meshgrid(s, e, indexing="xy")
         self._samples_u = np.column_stack([S.ravel(), E.ravel(), np.zeros(S.size)])
         self._n = len(self._samples_u)
-        self._samples_c = np.vstack([self._samples_u, np.zeros(3)])  # + the face centre
+        # homogeneous face samples and, last, the face centre: X = samples · Tᵀ gives the
+        # points in B with a column of ones (for the velocity product below)
+        self._samples_h = np.vstack([np.column_stack([self._samples_u, np.ones(self._n)]),
+                                     (0.0, 0.0, 0.0, 1.0)])
         self._noise_buf = np.zeros((0, 3))
         self._noise_i = 0
         self._k_i = cfg.stiffness_n_per_m / self._n
@@ -152,59 +155,77 @@ class TissueContact:
 
     # --- per step ------------------------------------------------------------------------
     def _indentation(self, points_b: FloatArray) -> tuple[FloatArray, FloatArray]:
-        h, n = self.phantom.skin_height_and_normal(points_b[:, :2])
-        return (h - points_b[:, 2]) * n[:, 2], n
+        """Indentation ``δ = (h − z)·n_z`` (N,) and unit skin normals (N, 3) below points
+        (N, 3) in B."""
+        v = self.phantom.skin_lookup.at(points_b[:, :2])
+        z = v[:, 2].copy()
+        v[:, 2] = 1.0  # (m_x, m_y, 1): the unnormalised normal
+        inv = 1.0 / np.sqrt(np.einsum("ij,ij->i", v, v))
+        v *= inv[:, None]
+        return (z - points_b[:, 2]) * inv, v
 
     def step(self, T_B_U_true: ArrayLike, velocity_b: ArrayLike, dt: float,
              angular_velocity_b: ArrayLike | None = None) -> ContactState:
         """Contact force for the probe at its true pose ``T_B_U_true`` moving with linear
         velocity ``velocity_b`` (m/s, of the face centre; ``angular_velocity_b`` rad/s adds
         the rotation's share at each sample). ``dt`` (s) is the step it will act over.
-        Stores and returns the new :class:`ContactState`."""
+        Stores and returns the new :class:`ContactState`.
+
+        Written for the 1 kHz loop (few numpy calls on the ~30 samples): with the skin's
+        unnormalised normal ``mᵢ = (−∂z/∂x, −∂z/∂y, 1)``, ``nᵢ = mᵢ·sᵢ`` with
+        ``sᵢ = 1/|mᵢ|``, the vertical gap ``eᵢ = h − zᵢ`` gives ``δᵢ = eᵢ·sᵢ`` and
+        ``fᵢ = sᵢ·max(0, kᵢ·eᵢ − dᵢ·(mᵢ·vᵢ))`` (the same penalty as in the module
+        docstring, as ``sᵢ > 0``)."""
         del dt  # the penalty is memoryless; dt kept for models with state
         T = np.asarray(T_B_U_true, dtype=float)
-        R, t = T[:3, :3], T[:3, 3]
-        # the face samples and, last, the face centre (offset 0) in one skin query
-        offsets = self._samples_c @ R.T
-        pts = offsets + t
-        h, normals = self.phantom.skin_height_and_normal(pts[:, :2])
-        delta = (h - pts[:, 2]) * normals[:, 2]
-        centre_delta = float(delta[-1])
-        centre_normal = normals[-1]
-        delta = delta[:-1]
-        touching = delta > 0.0
-        if not touching.any():
+        X = self._samples_h @ T.T  # (n + 1, 4): sample points in B, 1
+        V = self.phantom.skin_lookup.at(X[:, :2])  # (n + 1, 3): m_x, m_y, skin z
+        e = V[:, 2] - X[:, 2]
+        V[:, 2] = 1.0  # now the unnormalised normals m
+        s = np.einsum("ij,ij->i", V, V) ** -0.5
+        centre_delta = float(e[-1] * s[-1])
+        centre_normal = V[-1] * s[-1]
+        e = e[:-1]
+        touching = e > 0.0
+        n_touch = int(np.count_nonzero(touching))
+        if n_touch == 0:
             self.state = ContactState(
                 force_b=np.zeros(3), measured_force_b=self._noise(), in_contact=False,
-                indentation_m=centre_delta, mean_indentation_m=0.0, point_b=t.copy(),
+                indentation_m=centre_delta, mean_indentation_m=0.0, point_b=T[:3, 3].copy(),
                 normal_b=centre_normal, contact_fraction=0.0, probe_pose_b=T)
             return self.state
-        normals = normals[:-1]
-        v = np.asarray(velocity_b, dtype=float)
+        m = V[:-1]
+        s = s[:-1]
+        vx, vy, vz = np.asarray(velocity_b, dtype=float).tolist()
         if angular_velocity_b is not None:
-            wx, wy, wz = (float(c) for c in np.asarray(angular_velocity_b, dtype=float))
-            # sample velocities v + ω × r, as one product with the skew matrix of ω
-            skew_t = np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]])
-            vn = np.einsum("ij,ij->i", offsets[:-1] @ skew_t + v, normals)
+            wx, wy, wz = np.asarray(angular_velocity_b, dtype=float).tolist()
         else:
-            vn = normals @ v
-        f = np.maximum(self._k_i * delta - self._d_i * vn, 0.0)
-        f[~touching] = 0.0
-        force = f @ normals
+            wx = wy = wz = 0.0
+        # sample velocities v + ω × (p − t) = X · [[skew(ω)ᵀ], [v − ω × t]]
+        tx, ty, tz = T[:3, 3].tolist()
+        M = np.array(((0.0, wz, -wy), (-wz, 0.0, wx), (wy, -wx, 0.0),
+                      (vx - (wy * tz - wz * ty), vy - (wz * tx - wx * tz),
+                       vz - (wx * ty - wy * tx))))
+        u = np.einsum("ij,ij->i", m, X[:-1] @ M)  # mᵢ · vᵢ
+        f = e * self._k_i
+        f -= u * self._d_i
+        np.maximum(f, 0.0, out=f)
+        f *= touching
+        f *= s  # fᵢ, N
+        force = (f * s) @ m
         total = float(f.sum())
-        point = f @ pts[:-1] / total if total > 0 else pts[:-1][touching].mean(axis=0)
+        pts = X[:-1, :3]
+        point = f @ pts / total if total > 0 else pts[touching].mean(axis=0)
         mu = self.config.friction_coefficient
         if mu > 0 and total > 0:
-            fx, fy, fz = (float(c) for c in force)
+            fx, fy, fz = force.tolist()
             fn = (fx * fx + fy * fy + fz * fz) ** 0.5
-            vx, vy, vz = (float(c) for c in v)
             vdot = (vx * fx + vy * fy + vz * fz) / fn
-            tx, ty, tz = vx - vdot * fx / fn, vy - vdot * fy / fn, vz - vdot * fz / fn
-            scale = mu * fn / (tx * tx + ty * ty + tz * tz
+            sx, sy, sz = vx - vdot * fx / fn, vy - vdot * fy / fn, vz - vdot * fz / fn
+            scale = mu * fn / (sx * sx + sy * sy + sz * sz
                                + self.config.friction_velocity_m_s**2) ** 0.5
-            force = np.array([fx - scale * tx, fy - scale * ty, fz - scale * tz])
-        n_touch = int(np.count_nonzero(touching))
-        mean_delta = float(delta[touching].sum()) / self._n
+            force = np.array([fx - scale * sx, fy - scale * sy, fz - scale * sz])
+        mean_delta = float(np.maximum(e, 0.0) @ s) / self._n
         self.state = ContactState(
             force_b=force, measured_force_b=force + self._noise(), in_contact=True,
             indentation_m=centre_delta, mean_indentation_m=mean_delta,

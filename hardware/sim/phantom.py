@@ -324,6 +324,81 @@ def _ellipsoid_mesh(center: FloatArray, semi: FloatArray, taper: float = 0.0,
 
 
 # --- the phantom -----------------------------------------------------------------------------
+_SMALL_QUERY = 2000  # up to this many points skin queries use SkinLookup, beyond it ndimage
+
+
+class SkinLookup:
+    """Bilinear lookup of the skin over the phantom's height/gradient grid, with few numpy
+    calls per query (the contact model's ~30 points cost microseconds).
+
+    The grid nodes hold ``[h, ∂h/∂a, ∂h/∂b]`` in the mannequin frame; here they are turned
+    into base-frame channels ``[m_x, m_y, z]`` — ``(m_x, m_y, 1) = (−∂z/∂x, −∂z/∂y, 1)`` the
+    unnormalised outward normal, ``z`` the skin height in B — a linear map of the node
+    values, so interpolating them is the same as interpolating the grid and rotating. Each
+    cell stores its bilinear polynomial ``c₀ + c₁·t_a + c₂·t_b + c₃·t_a·t_b`` (``t`` the
+    position inside the cell, 0..1). Queries outside the grid are clamped to its border,
+    which is the bare table (checked here; if a configuration put body inside the border
+    the lookup falls back to masking those points to the table).
+
+    Args:
+        a0, b0: mannequin coordinates of node (0, 0), m; d: node spacing, m;
+        na, nb: node counts along a and b; table: (nb·na, 3) node values, row-major in b.
+        R2: (2, 2) rotation of the mannequin frame in B; c2: (2,) its origin in B, m.
+        table_height_m: z of the table top in B.
+    """
+
+    def __init__(self, a0: float, b0: float, d: float, na: int, nb: int, table: FloatArray,
+                 R2: FloatArray, c2: FloatArray, table_height_m: float) -> None:
+        c, s = float(R2[0, 0]), float(R2[1, 0])
+        h, ha, hb = table[:, 0], table[:, 1], table[:, 2]
+        V = np.column_stack([s * hb - c * ha, -s * ha - c * hb, h + table_height_m])
+        V = V.reshape(nb, na, 3)
+        cells = np.zeros((nb, na, 4, 3))
+        v00, v10, v01, v11 = V[:-1, :-1], V[:-1, 1:], V[1:, :-1], V[1:, 1:]
+        cells[:-1, :-1, 0] = v00
+        cells[:-1, :-1, 1] = v10 - v00
+        cells[:-1, :-1, 2] = v01 - v00
+        cells[:-1, :-1, 3] = v11 - v10 - v01 + v00
+        # the last node column/row (reached by clamping to the border): constant across
+        cells[:-1, -1, 0] = V[:-1, -1]
+        cells[:-1, -1, 2] = V[1:, -1] - V[:-1, -1]
+        cells[-1, :-1, 0] = V[-1, :-1]
+        cells[-1, :-1, 1] = V[-1, 1:] - V[-1, :-1]
+        cells[-1, -1, 0] = V[-1, -1]
+        self._cells = cells.reshape(nb * na, 4, 3)
+        # fractional grid coordinates f = xy @ A^T + f0 (node units along a, b)
+        A = np.array([[c, s], [-s, c]]) / d
+        self._A_T = np.ascontiguousarray(A.T)
+        self._f0 = -(A @ np.asarray(c2, dtype=float)) - np.array([a0, b0]) / d
+        self._zero = np.zeros(2)
+        self._hi = np.array([na - 1.0, nb - 1.0])
+        self._stride = np.array([1, na], dtype=np.intp)
+        self._table_z = float(table_height_m)
+        border = np.concatenate([table[:na], table[-na:], table[::na], table[na - 1::na]])
+        self._border_is_table = not bool(np.any(border))
+
+    def at(self, xy: FloatArray) -> FloatArray:
+        """``[m_x, m_y, z]`` (N, 3) at base positions ``xy`` (N, 2) (a float array, C order):
+        ``(m_x, m_y, 1)`` is the unnormalised outward normal, ``z`` the skin height in B."""
+        f = xy @ self._A_T
+        f += self._f0
+        fc = f if self._border_is_table else f.copy()  # clamped into the grid
+        np.maximum(fc, self._zero, out=fc)
+        np.minimum(fc, self._hi, out=fc)
+        i = fc.astype(np.intp)
+        t = fc - i
+        F = np.empty((len(t), 1, 4))  # the bilinear basis 1, t_a, t_b, t_a·t_b
+        F[:, 0, 0] = 1.0
+        F[:, 0, 1:3] = t
+        F[:, 0, 3] = t[:, 0] * t[:, 1]
+        v = (F @ self._cells.take(i @ self._stride, axis=0))[:, 0]
+        if not self._border_is_table:
+            out = (f != fc).any(axis=1)
+            if out.any():
+                v[out] = (0.0, 0.0, self._table_z)
+        return v
+
+
 class Phantom:
     """The mannequin + agar + targets built from a :class:`PhantomConfig` and a seed.
 
@@ -525,19 +600,34 @@ class Phantom:
         _, _, _, na, nb, table = self._grid
         return [np.ascontiguousarray(table[:, i].reshape(nb, na)) for i in range(3)]
 
+    @cached_property
+    def skin_lookup(self) -> SkinLookup:
+        """The skin grid as per-cell bilinear polynomials in B (see :class:`SkinLookup`); the
+        1 kHz contact model queries it directly."""
+        a0, b0, d, na, nb, table = self._grid
+        return SkinLookup(a0, b0, d, na, nb, table, self._R2, self._c2,
+                          self.config.table_height_m)
+
     def skin_height_and_normal(self, xy: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Undeformed skin height z (B) at base positions ``xy`` (N, 2) and the outward unit
         normals (N, 3); the table top (normal +z) outside the body."""
         XY = np.asarray(xy, dtype=float).reshape(-1, 2)
-        a, b = self._ab(XY)
-        v = self._interp(np.column_stack([a, b]))
-        c, s = self._R2[0, 0], self._R2[1, 0]
-        n = np.empty((len(XY), 3))
-        n[:, 0] = s * v[:, 2] - c * v[:, 1]  # minus the gradient in base x, y (R · ∇_ab)
-        n[:, 1] = -s * v[:, 1] - c * v[:, 2]
-        n[:, 2] = 1.0
+        if len(XY) <= _SMALL_QUERY:
+            v = self.skin_lookup.at(XY)
+            z = v[:, 2].copy()
+            n = v
+            n[:, 2] = 1.0
+        else:
+            a, b = self._ab(XY)
+            g = self._interp(np.column_stack([a, b]))
+            c, s = self._R2[0, 0], self._R2[1, 0]
+            n = np.empty((len(XY), 3))
+            n[:, 0] = s * g[:, 2] - c * g[:, 1]  # minus the gradient in base x, y (R · ∇_ab)
+            n[:, 1] = -s * g[:, 1] - c * g[:, 2]
+            n[:, 2] = 1.0
+            z = g[:, 0] + self.config.table_height_m
         n /= np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
-        return v[:, 0] + self.config.table_height_m, n
+        return z, n
 
     def skin_height(self, xy: ArrayLike) -> FloatArray:
         """Undeformed skin z (B) at base positions ``xy`` (N, 2), metres (table outside)."""

@@ -98,8 +98,10 @@ def perturb(T: FloatArray, cal: Calibration, rng: np.random.Generator) -> FloatA
 
 
 def _pose_from_state(pos: Any, orn: Any) -> FloatArray:
-    R = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
-    return tf.make(R, pos)
+    """(4, 4) pose of a PyBullet (position, quaternion) pair, built in one array call."""
+    m = p.getMatrixFromQuaternion(orn)
+    return np.array(((m[0], m[1], m[2], pos[0]), (m[3], m[4], m[5], pos[1]),
+                     (m[6], m[7], m[8], pos[2]), (0.0, 0.0, 0.0, 1.0)))
 
 
 class SimWorld(World):
@@ -134,6 +136,12 @@ class SimWorld(World):
         self._created_wall = time.perf_counter()
         self.T_W_B = tf.make(tf.rotz(cfg.base_yaw_rad), cfg.base_position_m)
         self.T_B_W = tf.inverse(self.T_W_B)
+        self._base_at_origin = bool(np.array_equal(self.T_W_B, np.eye(4)))
+        # the robot's physics state is read once per step (or reset): cached under this key
+        self._state_gen = 0
+        self._flange_cache: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
+        self._joint_cache: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
+        self._last_position_cmd: tuple[bytes, bytes] | None = None
         self.tool_true = self._true_tool()
         self._T_E_U_true = self.tool_true.T_E_U.matrix
         # --- patient and contact
@@ -254,27 +262,41 @@ class SimWorld(World):
         if self._closed:
             raise ConfigError(["the simulated world is closed"])
 
+    def _changed(self) -> None:
+        """The robot's physics state changed (a step or a reset): drop the cached reads."""
+        self._state_gen += 1
+
     def joint_states(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Arm joint positions (rad), velocities (rad/s) and applied motor torques (N·m)."""
-        states = p.getJointStates(self.robot_id, self.arm_joints, physicsClientId=self.client)
-        q = np.array([s[0] for s in states])
-        dq = np.array([s[1] for s in states])
-        tau = np.array([s[3] for s in states])
-        return q, dq, tau
+        """Arm joint positions (rad), velocities (rad/s) and applied motor torques (N·m)
+        (fresh arrays; PyBullet is asked once per step)."""
+        cache = self._joint_cache
+        if cache is None or cache[0] != self._state_gen:
+            states = p.getJointStates(self.robot_id, self.arm_joints,
+                                      physicsClientId=self.client)
+            pos, vel, _, tau = zip(*states, strict=True)
+            cache = (self._state_gen, np.array(pos), np.array(vel), np.array(tau))
+            self._joint_cache = cache
+        return cache[1].copy(), cache[2].copy(), cache[3].copy()
 
     def command_positions(self, q: FloatArray, max_torque: FloatArray | None = None) -> None:
         """Drive the arm's joints towards ``q`` (rad) with PyBullet's position servo, its
         torque limited to ``max_torque`` (default the iiwa 7 limits) and its speed to 95 % of
         the iiwa 7 velocity limits (the drives' own limit)."""
         forces = robot_urdf.TAU_MAX if max_torque is None else max_torque
+        targets = np.asarray(q, dtype=float)
+        force_arr = np.asarray(forces, dtype=float)
+        key = (targets.tobytes(), force_arr.tobytes())
+        if self.arm_mode == "position" and key == self._last_position_cmd:
+            return  # the motors already hold exactly this command
         kp, kd = self.config.position_gain, self.config.velocity_gain
-        for j, target, force, vmax in zip(self.arm_joints, q, forces, self._servo_vmax,
-                                          strict=True):
-            p.setJointMotorControl2(self.robot_id, j, p.POSITION_CONTROL,
-                                    targetPosition=float(target), targetVelocity=0.0,
-                                    positionGain=kp, velocityGain=kd, force=float(force),
-                                    maxVelocity=vmax, physicsClientId=self.client)
+        rid, c, mode = self.robot_id, self.client, p.POSITION_CONTROL
+        for j, target, force, vmax in zip(self.arm_joints, targets.tolist(),
+                                          force_arr.tolist(), self._servo_vmax, strict=True):
+            p.setJointMotorControl2(rid, j, mode, targetPosition=target, targetVelocity=0.0,
+                                    positionGain=kp, velocityGain=kd, force=force,
+                                    maxVelocity=vmax, physicsClientId=c)
         self.arm_mode = "position"
+        self._last_position_cmd = key
 
     def release_arm(self) -> None:
         """Switch the arm's motors off (VELOCITY_CONTROL with zero force) for torque control."""
@@ -303,6 +325,7 @@ class SimWorld(World):
         self._check_open()
         for j, v in zip(self.arm_joints, np.asarray(q, dtype=float), strict=True):
             p.resetJointState(self.robot_id, j, float(v), 0.0, physicsClientId=self.client)
+        self._changed()
         self.command_positions(np.asarray(q, dtype=float))
         self.arm_mode = "hold"
         self.contact.reset()
@@ -310,19 +333,27 @@ class SimWorld(World):
 
     # --- stepping ------------------------------------------------------------------------
     def _flange_state(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """True ``T_B_E`` and the flange origin's linear and angular velocity in B."""
-        st = p.getLinkState(self.robot_id, self.flange_link, computeLinkVelocity=1,
-                            computeForwardKinematics=1, physicsClientId=self.client)
-        T_W_E = _pose_from_state(st[4], st[5])
-        R = self.T_B_W[:3, :3]
-        return self.T_B_W @ T_W_E, R @ np.asarray(st[6]), R @ np.asarray(st[7])
+        """True ``T_B_E`` and the flange origin's linear and angular velocity in B (cached
+        arrays, read from PyBullet once per step: do not modify them)."""
+        cache = self._flange_cache
+        if cache is None or cache[0] != self._state_gen:
+            st = p.getLinkState(self.robot_id, self.flange_link, computeLinkVelocity=1,
+                                computeForwardKinematics=1, physicsClientId=self.client)
+            T = _pose_from_state(st[4], st[5])
+            v, w = np.array(st[6]), np.array(st[7])
+            if not self._base_at_origin:
+                R = self.T_B_W[:3, :3]
+                T, v, w = self.T_B_W @ T, R @ v, R @ w
+            cache = (self._state_gen, T, v, w)
+            self._flange_cache = cache
+        return cache[1], cache[2], cache[3]
 
     def _update_contact(self) -> ContactState:
         T_B_E, v, w = self._flange_state()
         T_B_U = T_B_E @ self._T_E_U_true
-        r = T_B_U[:3, 3] - T_B_E[:3, 3]
-        v_u = v + (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
-                   w[0] * r[1] - w[1] * r[0])
+        rx, ry, rz = (T_B_U[:3, 3] - T_B_E[:3, 3]).tolist()
+        wx, wy, wz = w.tolist()
+        v_u = v + (wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx)
         return self.contact.step(T_B_U, v_u, self.dt, angular_velocity_b=w)
 
     def step(self, n: int = 1) -> ContactState:
@@ -334,12 +365,16 @@ class SimWorld(World):
         st = self.contact.state
         for _ in range(n):
             if st.in_contact:
-                force_w = self.T_W_B[:3, :3] @ st.force_b
-                point_w = tf.apply(self.T_W_B, st.point_b)
+                if self._base_at_origin:
+                    force_w, point_w = st.force_b, st.point_b
+                else:
+                    force_w = self.T_W_B[:3, :3] @ st.force_b
+                    point_w = tf.apply(self.T_W_B, st.point_b)
                 p.applyExternalForce(self.robot_id, self.probe_link, force_w.tolist(),
                                      point_w.tolist(), p.WORLD_FRAME, physicsClientId=c)
             p.stepSimulation(physicsClientId=c)
             self._steps += 1
+            self._changed()
             self.time_s = self._steps * self.dt
             st = self._update_contact()
         self._step_wall_s += time.perf_counter() - t0
@@ -354,16 +389,16 @@ class SimWorld(World):
 
     # --- truth ---------------------------------------------------------------------------
     def flange_pose_true(self) -> FloatArray:
-        """True ``T_B_E`` (4, 4) from PyBullet."""
-        return self._flange_state()[0]
+        """True ``T_B_E`` (4, 4) from PyBullet (a fresh array)."""
+        return self._flange_state()[0].copy()
 
     def probe_pose_true(self) -> FloatArray:
         """True ``T_B_U = T_B_E · tool_true.T_E_U`` (4, 4)."""
-        return self.flange_pose_true() @ self.tool_true.T_E_U.matrix
+        return self._flange_state()[0] @ self.tool_true.T_E_U.matrix
 
     def camera_pose_true(self) -> FloatArray:
         """True ``T_B_C = T_B_E · tool_true.T_E_C`` (4, 4)."""
-        return self.flange_pose_true() @ self.tool_true.T_E_C.matrix
+        return self._flange_state()[0] @ self.tool_true.T_E_C.matrix
 
     def contact_state(self) -> ContactState:
         """The contact at the current pose (updated every step)."""
