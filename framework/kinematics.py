@@ -82,6 +82,9 @@ class IkOptions:
         posture_gain: pull towards the start configuration in the Jacobian's null space
             (keeps the redundant elbow where it was and the wrist off its limits).
         restarts: extra start configurations tried (home, mid-range) when the first fails.
+        local_restarts: then this many starts near the first one (seeded perturbations of
+            SD ``local_spread_rad``), which find nearby solutions close to a joint limit.
+        random_restarts: then this many seeded random starts inside the limits.
     """
 
     max_iterations: int = 200
@@ -92,6 +95,9 @@ class IkOptions:
     limit_margin_rad: float = 0.02
     posture_gain: float = 0.1
     restarts: int = 2
+    local_restarts: int = 6
+    local_spread_rad: float = 0.35
+    random_restarts: int = 6
 
 
 class RobotModel:
@@ -276,7 +282,9 @@ class RobotModel:
 
         Damped least squares with joint limits, starting from ``q0`` (default: home) and
         pulling towards it in the null space; if that fails, retries from ``q0`` without the
-        pull, then from ``options.restarts`` other starts (home, mid-range).
+        pull, then from ``options.restarts`` other starts (home, mid-range), then from seeded
+        perturbations of ``q0`` and finally from seeded random starts. The restarts are
+        deterministic (fixed seed), so the same call gives the same answer.
 
         Raises:
             TargetUnreachable: no start converged within the tolerances.
@@ -295,6 +303,17 @@ class RobotModel:
         best_err = np.inf
         for start, attempt in attempts:
             q, err = self._dls(T_d, start, off, attempt)
+            if q is not None:
+                return q
+            best_err = min(best_err, err)
+        rng = np.random.default_rng(0)
+        span = self.q_max - self.q_min
+        starts = [first + rng.normal(0.0, opt.local_spread_rad, self.n)
+                  for _ in range(opt.local_restarts)]
+        starts += [self.q_min + span * rng.uniform(0.1, 0.9, self.n)
+                   for _ in range(opt.random_restarts)]
+        for start in starts:
+            q, err = self._dls(T_d, start, off, free)
             if q is not None:
                 return q
             best_err = min(best_err, err)

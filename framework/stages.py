@@ -183,6 +183,23 @@ class NeedlePlanner(Stage):
     def plan(self, lesion: Lesion, patch: SkinPatch, tool: ToolModel) -> NeedlePlan:
         """A plan whose ``depth_m`` respects the guide's maximum."""
 
+    def aim(self, plan: NeedlePlan, probe_pose: Pose, tool: ToolModel) -> NeedlePlan:
+        """Re-aim ``plan`` from the probe pose the arm actually reached (``T_B^U``, measured
+        after the move: under impedance control the probe presses into the skin and slides
+        a little). Default: the guide angle and depth from :func:`autobiopsy.needle_geometry.
+        aim`; raises ``TargetUnreachable`` when they leave the guide's range."""
+        from autobiopsy.needle_geometry import aim
+
+        guide = tool.needle_guide
+        a = aim(plan.target, probe_pose, guide)
+        limit = min(guide.max_depth_m, self.context.safety.max_insertion_depth_m)
+        if not guide.angle_min_rad <= a.angle_rad <= guide.angle_max_rad or a.depth_m > limit:
+            raise TargetUnreachable(
+                f"from the reached probe pose lesion {plan.lesion_label} needs "
+                f"{np.rad2deg(a.angle_rad):.1f}° and {a.depth_m * 1e3:.1f} mm")
+        return plan.model_copy(update={"probe_pose": probe_pose, "angle_rad": a.angle_rad,
+                                       "depth_m": a.depth_m})
+
 
 class Evaluator(Stage):
     """Measures the targeting error of one insertion (paper: distance from the target to the

@@ -8,6 +8,8 @@ world:
   plugin: pybullet
   params:
     errors: default          # 'perfect' zeroes every error source (see docs/simulation.md)
+    phantom:
+      center_xy_m: [0.66, 0.0]   # torso centre: far enough that the elbow stays off its limit
 devices:
   arm: {plugin: pybullet}
   camera: {plugin: pybullet}
@@ -23,14 +25,14 @@ stages:
   evaluator: {plugin: ground-truth}
 workflow:
   organ: liver
-  camera_view:               # straight above the markers, ~0.42 m from the skin
-    position_m: [0.55, 0.10, 0.615]
-    look_at_m: [0.55, 0.10, 0.0]
+  camera_view:               # straight above the markers, ~0.36 m from the skin
+    position_m: [0.66, 0.10, 0.55]
+    look_at_m: [0.66, 0.10, 0.0]
     right_m: [1.0, 0.0, 0.0]
   save_frames: detections
   volume_voxel_mm: 1.0
 safety:
   force_limit_n: 12.0        # the paper's threshold
   workspace:                 # probe positions outside this box are skipped (base frame, m)
-    lower: [0.30, -0.30, 0.05]
-    upper: [0.85, 0.35, 0.90]
+    lower: [0.35, -0.30, 0.05]
+    upper: [0.95, 0.35, 0.90]

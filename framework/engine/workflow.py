@@ -477,7 +477,7 @@ class Engine:
                             functools.partial(self._one_needle, lesion))
                 done += 1
             except _Unplannable as exc:
-                # Nothing moved: the planner found no safe insertion for this lesion. Record
+                # No needle went in: there is no safe insertion for this lesion. Record
                 # it and go on with the others (as the paper skips unreachable points).
                 self._failed_at = None
                 record = self.report.steps[-1]
@@ -505,6 +505,10 @@ class Engine:
         self.report.plans.append(plan)
         motion = ctl.move_to(arm, plan.probe_pose, contact=True)
         self.state.motions.append(motion)
+        try:
+            plan = rig.needle_planner.aim(plan, arm.probe_pose(), arm.tool)
+        except (NeedleError, TargetUnreachable) as exc:
+            raise _Unplannable(exc) from exc
         needle.set_angle(plan.angle_rad)
         self.state.needle_inserted = True
         st = needle.insert(plan.depth_m)
