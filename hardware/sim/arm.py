@@ -25,8 +25,9 @@ probe wrench and the contact flag; the flange pose is the arm's own (exact) kine
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import pybullet as p
@@ -64,6 +65,41 @@ class SimArmConfig(BaseModel):
     velocity_limit_scale: float = Field(default=1.0, gt=0, le=2)
     limit_tolerance_rad: float = Field(default=0.005, ge=0)
     gravity_compensation: bool = False
+
+
+_R = TypeVar("_R", bound=BaseModel)
+
+
+def _trusted_constructor(cls: type[_R], sample: dict[str, Any]) -> Callable[..., _R]:
+    """A constructor of ``cls`` from complete, already valid field values (every field, in
+    declaration order): what ``model_construct`` does, minus its per-field default handling
+    (~1 µs instead of ~3–4 µs). Checked once against ``model_construct`` on ``sample``; if
+    this pydantic version builds instances differently, ``model_construct`` is used."""
+    names = list(cls.model_fields)
+    setter = object.__setattr__
+
+    def build(**values: Any) -> _R:
+        m = cls.__new__(cls)
+        setter(m, "__dict__", values)
+        setter(m, "__pydantic_fields_set__", set(values))
+        setter(m, "__pydantic_extra__", None)
+        setter(m, "__pydantic_private__", None)
+        return m
+
+    ref = cls.model_construct(**sample)
+    got = build(**sample)
+    same = (list(sample) == names and cls.__pydantic_post_init__ is None
+            and all(getattr(ref, a) == getattr(got, a) for a in (
+                "__pydantic_fields_set__", "__pydantic_extra__", "__pydantic_private__"))
+            and list(ref.__dict__) == list(got.__dict__))
+    return build if same else cls.model_construct
+
+
+_new_pose = _trusted_constructor(Pose, {"matrix": np.eye(4), "parent": "B", "child": "E"})
+_new_state = _trusted_constructor(ArmState, {
+    "time_s": 0.0, "q": np.zeros(7), "dq": np.zeros(7), "tau": np.zeros(7),
+    "flange_pose": _new_pose(matrix=np.eye(4), parent="B", child="E"),
+    "wrench": np.zeros(6), "in_contact": False})
 
 
 @dataclass(frozen=True)
@@ -249,10 +285,9 @@ class SimArm(Arm):
         tx, ty, tz = contact.force_b.tolist()
         self._max_force = max(self._max_force, (tx * tx + ty * ty + tz * tz) ** 0.5)
         # built without re-validation: every field is produced here with the right shape
-        flange = Pose.model_construct(matrix=T_B_E, parent="B", child="E")
-        state = ArmState.model_construct(time_s=world.time_s, q=q, dq=dq, tau=tau,
-                                         flange_pose=flange, wrench=wrench,
-                                         in_contact=bool(contact.in_contact))
+        flange = _new_pose(matrix=T_B_E, parent="B", child="E")
+        state = _new_state(time_s=world.time_s, q=q, dq=dq, tau=tau, flange_pose=flange,
+                           wrench=wrench, in_contact=bool(contact.in_contact))
         return state, tip
 
     def _checked_state(self) -> ArmState:

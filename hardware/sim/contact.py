@@ -213,9 +213,10 @@ class TissueContact:
         f *= touching
         f *= s  # fᵢ, N
         force = (f * s) @ m
-        total = float(f.sum())
-        pts = X[:-1, :3]
-        point = f @ pts / total if total > 0 else pts[touching].mean(axis=0)
+        moments = f @ X[:-1]  # Σ fᵢ·pᵢ and, last, Σ fᵢ
+        total = float(moments[3])
+        point = (moments[:3] / total if total > 0
+                 else X[:-1, :3][touching].mean(axis=0))
         mu = self.config.friction_coefficient
         if mu > 0 and total > 0:
             fx, fy, fz = force.tolist()
@@ -225,7 +226,7 @@ class TissueContact:
             scale = mu * fn / (sx * sx + sy * sy + sz * sz
                                + self.config.friction_velocity_m_s**2) ** 0.5
             force = np.array([fx - scale * sx, fy - scale * sy, fz - scale * sz])
-        mean_delta = float(np.maximum(e, 0.0) @ s) / self._n
+        mean_delta = float((e * touching) @ s) / self._n
         self.state = ContactState(
             force_b=force, measured_force_b=force + self._noise(), in_contact=True,
             indentation_m=centre_delta, mean_indentation_m=mean_delta,

@@ -100,8 +100,8 @@ def perturb(T: FloatArray, cal: Calibration, rng: np.random.Generator) -> FloatA
 def _pose_from_state(pos: Any, orn: Any) -> FloatArray:
     """(4, 4) pose of a PyBullet (position, quaternion) pair, built in one array call."""
     m = p.getMatrixFromQuaternion(orn)
-    return np.array(((m[0], m[1], m[2], pos[0]), (m[3], m[4], m[5], pos[1]),
-                     (m[6], m[7], m[8], pos[2]), (0.0, 0.0, 0.0, 1.0)))
+    return np.array((m[0], m[1], m[2], pos[0], m[3], m[4], m[5], pos[1],
+                     m[6], m[7], m[8], pos[2], 0.0, 0.0, 0.0, 1.0)).reshape(4, 4)
 
 
 class SimWorld(World):
@@ -286,15 +286,25 @@ class SimWorld(World):
         targets = np.asarray(q, dtype=float)
         force_arr = np.asarray(forces, dtype=float)
         key = (targets.tobytes(), force_arr.tobytes())
-        if self.arm_mode == "position" and key == self._last_position_cmd:
-            return  # the motors already hold exactly this command
-        kp, kd = self.config.position_gain, self.config.velocity_gain
         rid, c, mode = self.robot_id, self.client, p.POSITION_CONTROL
-        for j, target, force, vmax in zip(self.arm_joints, targets.tolist(),
-                                          force_arr.tolist(), self._servo_vmax, strict=True):
-            p.setJointMotorControl2(rid, j, mode, targetPosition=target, targetVelocity=0.0,
-                                    positionGain=kp, velocityGain=kd, force=force,
-                                    maxVelocity=vmax, physicsClientId=c)
+        kp, kd = self.config.position_gain, self.config.velocity_gain
+        if self.arm_mode == "position":
+            # already servoing: the speed limit set on entry stays with PyBullet's motors,
+            # so one array call updates the targets (nothing at all if they are unchanged)
+            if key != self._last_position_cmd:
+                n = len(self.arm_joints)
+                p.setJointMotorControlArray(rid, self.arm_joints, mode,
+                                            targetPositions=targets.tolist(),
+                                            targetVelocities=[0.0] * n,
+                                            forces=force_arr.tolist(), positionGains=[kp] * n,
+                                            velocityGains=[kd] * n, physicsClientId=c)
+        else:
+            for j, target, force, vmax in zip(self.arm_joints, targets.tolist(),
+                                              force_arr.tolist(), self._servo_vmax,
+                                              strict=True):
+                p.setJointMotorControl2(rid, j, mode, targetPosition=target, targetVelocity=0.0,
+                                        positionGain=kp, velocityGain=kd, force=force,
+                                        maxVelocity=vmax, physicsClientId=c)
         self.arm_mode = "position"
         self._last_position_cmd = key
 
@@ -351,10 +361,13 @@ class SimWorld(World):
     def _update_contact(self) -> ContactState:
         T_B_E, v, w = self._flange_state()
         T_B_U = T_B_E @ self._T_E_U_true
-        rx, ry, rz = (T_B_U[:3, 3] - T_B_E[:3, 3]).tolist()
+        ux, uy, uz = T_B_U[:3, 3].tolist()
+        ex, ey, ez = T_B_E[:3, 3].tolist()
+        rx, ry, rz = ux - ex, uy - ey, uz - ez
+        vx, vy, vz = v.tolist()
         wx, wy, wz = w.tolist()
-        v_u = v + (wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx)
-        return self.contact.step(T_B_U, v_u, self.dt, angular_velocity_b=w)
+        v_u = (vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx))
+        return self.contact.step(T_B_U, v_u, self.dt, angular_velocity_b=(wx, wy, wz))
 
     def step(self, n: int = 1) -> ContactState:
         """Advance physics and contact by ``n`` steps of ``time_step_s``; returns the contact
