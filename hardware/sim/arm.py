@@ -24,9 +24,11 @@ probe wrench and the contact flag; the flange pose is the arm's own (exact) kine
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from operator import sub
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -104,7 +106,9 @@ _new_state = _trusted_constructor(ArmState, {
 
 @dataclass(frozen=True)
 class _Limits:
-    """The arm's limits as arrays, gathered once (the description and config are fixed)."""
+    """The arm's limits, gathered once (the description and config are fixed): arrays for
+    the error messages, tuples of floats for the per-step checks (plain Python comparisons
+    of 7 values beat numpy's per-call overhead)."""
 
     q_min: FloatArray
     q_max: FloatArray
@@ -115,6 +119,18 @@ class _Limits:
     ws_lo: FloatArray  # (3,) workspace box
     ws_hi: FloatArray
     t_E_U: FloatArray  # (3,) nominal probe origin in the flange frame
+
+    def tuples(self) -> tuple[tuple[float, ...], ...]:
+        """(q_min, q_max, q_lo, q_hi, dq_max, tau_max, ws_lo, ws_hi) as tuples."""
+        return tuple(tuple(a.tolist()) for a in (self.q_min, self.q_max, self.q_lo, self.q_hi,
+                                                  self.dq_max, self.tau_max, self.ws_lo,
+                                                  self.ws_hi))
+
+
+def _beyond(values: list[float], lo: tuple[float, ...], hi: tuple[float, ...]) -> bool:
+    """Some value below its lower or above its upper bound (exact: the sign of a float
+    difference is the comparison)."""
+    return min(map(sub, values, lo)) < 0.0 or max(map(sub, values, hi)) > 0.0
 
 
 def world_from_context(context: BuildContext, what: str) -> SimWorld:
@@ -146,7 +162,7 @@ class SimArm(Arm):
         self._counts = {"position_steps": 0, "torque_steps": 0, "stops": 0}
         self._max_force = 0.0
         self._connected_wall = 0.0
-        self._limits_cache: tuple[SimWorld, _Limits] | None = None
+        self._limits_cache: tuple[SimWorld, _Limits, tuple[tuple[float, ...], ...]] | None = None
 
     # --- properties ----------------------------------------------------------------------
     @property
@@ -170,21 +186,26 @@ class SimArm(Arm):
         return self.world.dt
 
     def _limits(self, world: SimWorld) -> _Limits:
+        return self._limit_cache(world)[1]
+
+    def _limit_cache(self, world: SimWorld
+                     ) -> tuple[SimWorld, _Limits, tuple[tuple[float, ...], ...]]:
         cache = self._limits_cache
         if cache is None or cache[0] is not world:
             d = world.description
             cfg = self.config
             tol = cfg.limit_tolerance_rad
             q_min, q_max = np.asarray(d.q_min, dtype=float), np.asarray(d.q_max, dtype=float)
-            cache = (world, _Limits(
+            lim = _Limits(
                 q_min=q_min, q_max=q_max, q_lo=q_min - tol, q_hi=q_max + tol,
                 dq_max=np.asarray(d.dq_max, dtype=float) * cfg.velocity_limit_scale,
                 tau_max=np.asarray(d.tau_max, dtype=float),
                 ws_lo=np.asarray(cfg.workspace_lower_m, dtype=float),
                 ws_hi=np.asarray(cfg.workspace_upper_m, dtype=float),
-                t_E_U=np.array(world.tool.T_E_U.matrix[:3, 3], dtype=float)))
+                t_E_U=np.array(world.tool.T_E_U.matrix[:3, 3], dtype=float))
+            cache = (world, lim, lim.tuples())
             self._limits_cache = cache
-        return cache[1]
+        return cache
 
     # --- lifecycle -----------------------------------------------------------------------
     def _connect(self) -> None:
@@ -201,10 +222,10 @@ class SimArm(Arm):
     def servo_joint_positions(self, q: np.ndarray) -> ArmState:
         """Track joint positions ``q`` (rad) for one step with the position servo."""
         self._require_connected()
-        target = self._vector(q, "q")
+        target, values = self._vector(q, "q")
         world = self.world
-        lim = self._limits(world)
-        if (target < lim.q_min).any() or (target > lim.q_max).any():
+        _, lim, (q_min, q_max, *_rest) = self._limit_cache(world)
+        if _beyond(values, q_min, q_max):
             self.stop()
             bad = np.flatnonzero((target < lim.q_min) | (target > lim.q_max))
             raise JointLimitExceeded(f"commanded joint(s) {[int(i) + 1 for i in bad]} beyond "
@@ -218,10 +239,10 @@ class SimArm(Arm):
         """Apply joint torques ``tau`` (N·m) for one step. Gravity is NOT added unless
         ``gravity_compensation`` is set: the controller supplies it."""
         self._require_connected()
-        cmd = self._vector(tau, "tau")
+        cmd, values = self._vector(tau, "tau")
         world = self.world
-        lim = self._limits(world)
-        if (np.abs(cmd) > lim.tau_max).any():
+        _, lim, t = self._limit_cache(world)
+        if max(map(sub, map(abs, values), t[5])) > 0.0:
             self.stop()
             bad = np.flatnonzero(np.abs(cmd) > lim.tau_max)
             raise JointLimitExceeded(f"torque command on joint(s) {[int(i) + 1 for i in bad]} "
@@ -292,24 +313,23 @@ class SimArm(Arm):
 
     def _checked_state(self) -> ArmState:
         st, tip = self._state_and_tip()
-        lim = self._limits(self.world)
+        _, lim, (_, _, q_lo, q_hi, dq_max, _, ws_lo, ws_hi) = self._limit_cache(self.world)
         q, dq = st.q, st.dq
-        if (q < lim.q_lo).any() or (q > lim.q_hi).any():
+        if _beyond(q.tolist(), q_lo, q_hi):
             over = (q < lim.q_lo) | (q > lim.q_hi)
             self.stop()
             raise JointLimitExceeded(f"joint(s) {[int(i) + 1 for i in np.flatnonzero(over)]} "
                                      f"reached their position limits: "
                                      f"{np.round(q[over], 4)} rad")
-        fast = np.abs(dq) > lim.dq_max
-        if fast.any():
+        if max(map(sub, map(abs, dq.tolist()), dq_max)) > 0.0:
+            fast = np.abs(dq) > lim.dq_max
             self.stop()
             raise JointLimitExceeded(f"joint(s) {[int(i) + 1 for i in np.flatnonzero(fast)]} "
                                      f"exceed their velocity limits: "
                                      f"{np.round(dq[fast], 3)} rad/s")
         flange = st.flange_pose.matrix[:3, 3]
         lo, hi = lim.ws_lo, lim.ws_hi
-        if ((flange < lo).any() or (flange > hi).any() or (tip < lo).any()
-                or (tip > hi).any()):
+        if _beyond(flange.tolist(), ws_lo, ws_hi) or _beyond(tip.tolist(), ws_lo, ws_hi):
             for name, pt in (("flange", flange), ("probe", tip)):
                 if np.any(pt < lo) or np.any(pt > hi):
                     self.stop()
@@ -317,12 +337,14 @@ class SimArm(Arm):
                                              f"box {lo.tolist()}..{hi.tolist()}")
         return st
 
-    def _vector(self, value: np.ndarray, what: str) -> FloatArray:
+    def _vector(self, value: np.ndarray, what: str) -> tuple[FloatArray, list[float]]:
+        """The command as a (7,) float array and as a list of floats (checked finite)."""
         arr = np.asarray(value, dtype=float).reshape(-1)
-        if arr.shape != (7,) or not np.isfinite(arr).all():
+        values = arr.tolist()
+        if len(values) != 7 or not all(map(math.isfinite, values)):
             self.stop()
             raise JointLimitExceeded(f"{what} must be 7 finite values, got {arr.shape}")
-        return arr
+        return arr, values
 
     # --- bookkeeping ---------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

@@ -147,6 +147,12 @@ class TissueContact:
         # points in B with a column of ones (for the velocity product below)
         self._samples_h = np.vstack([np.column_stack([self._samples_u, np.ones(self._n)]),
                                      (0.0, 0.0, 0.0, 1.0)])
+        # [x, y, z, 1] ↦ [x, y, z, 1, f_a, f_b, ·]: the points and their skin-grid coordinates
+        # in one product (the last column receives f_a·f_b)
+        self._lookup = phantom.skin_lookup
+        self._to_grid = np.zeros((4, 7))
+        self._to_grid[:, :4] = np.eye(4)
+        self._to_grid[:, 4:6] = self._lookup.grid_map
         self._noise_buf = np.zeros((0, 3))
         self._noise_i = 0
         self._k_i = cfg.stiffness_n_per_m / self._n
@@ -178,8 +184,10 @@ class TissueContact:
         docstring, as ``sᵢ > 0``)."""
         del dt  # the penalty is memoryless; dt kept for models with state
         T = np.asarray(T_B_U_true, dtype=float)
-        X = self._samples_h @ T.T  # (n + 1, 4): sample points in B, 1
-        V = self.phantom.skin_lookup.at(X[:, :2])  # (n + 1, 3): m_x, m_y, skin z
+        X7 = self._samples_h @ (T.T @ self._to_grid)  # (n + 1, 7)
+        np.multiply(X7[:, 4], X7[:, 5], out=X7[:, 6])
+        X = X7[:, :4]  # sample points in B, 1
+        V = self._lookup.at_features(X7[:, 3:])  # (n + 1, 3): m_x, m_y, skin z
         e = V[:, 2] - X[:, 2]
         V[:, 2] = 1.0  # now the unnormalised normals m
         s = np.einsum("ij,ij->i", V, V) ** -0.5

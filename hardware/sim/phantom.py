@@ -334,17 +334,23 @@ class SkinLookup:
     The grid nodes hold ``[h, ∂h/∂a, ∂h/∂b]`` in the mannequin frame; here they are turned
     into base-frame channels ``[m_x, m_y, z]`` — ``(m_x, m_y, 1) = (−∂z/∂x, −∂z/∂y, 1)`` the
     unnormalised outward normal, ``z`` the skin height in B — a linear map of the node
-    values, so interpolating them is the same as interpolating the grid and rotating. Each
-    cell stores its bilinear polynomial ``c₀ + c₁·t_a + c₂·t_b + c₃·t_a·t_b`` (``t`` the
-    position inside the cell, 0..1). Queries outside the grid are clamped to its border,
-    which is the bare table (checked here; if a configuration put body inside the border
-    the lookup falls back to masking those points to the table).
+    values, so interpolating them is the same as interpolating the grid and rotating.
+
+    A point's fractional grid coordinates ``(f_a, f_b)`` (node units) are affine in its base
+    position: ``[f_a, f_b] = [x, y, z, 1] · grid_map``. Each cell stores its bilinear
+    polynomial in them, ``c₀ + c₁·f_a + c₂·f_b + c₃·f_a·f_b``, so a query is one gather
+    and one product with the features ``[1, f_a, f_b, f_a·f_b]`` (:meth:`at_features`).
+    Queries outside the grid use the border cell, which is the bare table (checked here; if
+    a configuration put body on the border the lookup masks those points to the table).
 
     Args:
         a0, b0: mannequin coordinates of node (0, 0), m; d: node spacing, m;
         na, nb: node counts along a and b; table: (nb·na, 3) node values, row-major in b.
         R2: (2, 2) rotation of the mannequin frame in B; c2: (2,) its origin in B, m.
         table_height_m: z of the table top in B.
+
+    Attributes:
+        grid_map: (4, 2) homogeneous base point → fractional grid coordinates.
     """
 
     def __init__(self, a0: float, b0: float, d: float, na: int, nb: int, table: FloatArray,
@@ -353,23 +359,34 @@ class SkinLookup:
         h, ha, hb = table[:, 0], table[:, 1], table[:, 2]
         V = np.column_stack([s * hb - c * ha, -s * ha - c * hb, h + table_height_m])
         V = V.reshape(nb, na, 3)
-        cells = np.zeros((nb, na, 4, 3))
+        # local coefficients (in t = f − cell index, 0..1)
+        loc = np.zeros((nb, na, 4, 3))
         v00, v10, v01, v11 = V[:-1, :-1], V[:-1, 1:], V[1:, :-1], V[1:, 1:]
-        cells[:-1, :-1, 0] = v00
-        cells[:-1, :-1, 1] = v10 - v00
-        cells[:-1, :-1, 2] = v01 - v00
-        cells[:-1, :-1, 3] = v11 - v10 - v01 + v00
+        loc[:-1, :-1, 0] = v00
+        loc[:-1, :-1, 1] = v10 - v00
+        loc[:-1, :-1, 2] = v01 - v00
+        loc[:-1, :-1, 3] = v11 - v10 - v01 + v00
         # the last node column/row (reached by clamping to the border): constant across
-        cells[:-1, -1, 0] = V[:-1, -1]
-        cells[:-1, -1, 2] = V[1:, -1] - V[:-1, -1]
-        cells[-1, :-1, 0] = V[-1, :-1]
-        cells[-1, :-1, 1] = V[-1, 1:] - V[-1, :-1]
-        cells[-1, -1, 0] = V[-1, -1]
+        loc[:-1, -1, 0] = V[:-1, -1]
+        loc[:-1, -1, 2] = V[1:, -1] - V[:-1, -1]
+        loc[-1, :-1, 0] = V[-1, :-1]
+        loc[-1, :-1, 1] = V[-1, 1:] - V[-1, :-1]
+        loc[-1, -1, 0] = V[-1, -1]
+        # in f: t_a = f_a − i, t_b = f_b − j
+        i = np.arange(na, dtype=float)[None, :, None]
+        j = np.arange(nb, dtype=float)[:, None, None]
+        c0, c1, c2_, c3 = (loc[:, :, k] for k in range(4))
+        cells = np.empty_like(loc)
+        cells[:, :, 0] = c0 - c1 * i - c2_ * j + c3 * i * j
+        cells[:, :, 1] = c1 - c3 * j
+        cells[:, :, 2] = c2_ - c3 * i
+        cells[:, :, 3] = c3
         self._cells = cells.reshape(nb * na, 4, 3)
-        # fractional grid coordinates f = xy @ A^T + f0 (node units along a, b)
-        A = np.array([[c, s], [-s, c]]) / d
-        self._A_T = np.ascontiguousarray(A.T)
-        self._f0 = -(A @ np.asarray(c2, dtype=float)) - np.array([a0, b0]) / d
+        A = np.array([[c, s], [-s, c]]) / d  # base xy → (f_a, f_b), plus f0
+        f0 = -(A @ np.asarray(c2, dtype=float)) - np.array([a0, b0]) / d
+        self.grid_map = np.zeros((4, 2))
+        self.grid_map[:2] = A.T
+        self.grid_map[3] = f0
         self._zero = np.zeros(2)
         self._hi = np.array([na - 1.0, nb - 1.0])
         self._stride = np.array([1, na], dtype=np.intp)
@@ -377,26 +394,27 @@ class SkinLookup:
         border = np.concatenate([table[:na], table[-na:], table[::na], table[na - 1::na]])
         self._border_is_table = not bool(np.any(border))
 
-    def at(self, xy: FloatArray) -> FloatArray:
-        """``[m_x, m_y, z]`` (N, 3) at base positions ``xy`` (N, 2) (a float array, C order):
-        ``(m_x, m_y, 1)`` is the unnormalised outward normal, ``z`` the skin height in B."""
-        f = xy @ self._A_T
-        f += self._f0
-        fc = f if self._border_is_table else f.copy()  # clamped into the grid
-        np.maximum(fc, self._zero, out=fc)
+    def at_features(self, F: FloatArray) -> FloatArray:
+        """``[m_x, m_y, z]`` (N, 3) from the features ``F`` (N, 4) ``[1, f_a, f_b, f_a·f_b]``
+        of the query points (any strides)."""
+        fc = np.maximum(F[:, 1:3], self._zero)  # the cell: clamped into the grid
         np.minimum(fc, self._hi, out=fc)
-        i = fc.astype(np.intp)
-        t = fc - i
-        F = np.empty((len(t), 1, 4))  # the bilinear basis 1, t_a, t_b, t_a·t_b
-        F[:, 0, 0] = 1.0
-        F[:, 0, 1:3] = t
-        F[:, 0, 3] = t[:, 0] * t[:, 1]
-        v = (F @ self._cells.take(i @ self._stride, axis=0))[:, 0]
+        v = (F[:, None, :] @ self._cells.take(fc.astype(np.intp) @ self._stride, axis=0))[:, 0]
         if not self._border_is_table:
-            out = (f != fc).any(axis=1)
+            out = (F[:, 1:3] != fc).any(axis=1)
             if out.any():
                 v[out] = (0.0, 0.0, self._table_z)
         return v
+
+    def at(self, xy: FloatArray) -> FloatArray:
+        """``[m_x, m_y, z]`` (N, 3) at base positions ``xy`` (N, 2): ``(m_x, m_y, 1)`` is the
+        unnormalised outward normal, ``z`` the skin height in B."""
+        F = np.empty((len(xy), 4))
+        F[:, 0] = 1.0
+        F[:, 1:3] = xy @ self.grid_map[:2]
+        F[:, 1:3] += self.grid_map[3]
+        F[:, 3] = F[:, 1] * F[:, 2]
+        return self.at_features(F)
 
 
 class Phantom:

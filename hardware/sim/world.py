@@ -322,7 +322,8 @@ class SimWorld(World):
         if self.arm_mode != "torque":
             self.release_arm()
         p.setJointMotorControlArray(self.robot_id, self.arm_joints, p.TORQUE_CONTROL,
-                                    forces=list(tau), physicsClientId=self.client)
+                                    forces=np.asarray(tau, dtype=float).tolist(),
+                                    physicsClientId=self.client)
 
     def hold_arm(self) -> None:
         """Hold the arm where it is (position servo at the current joints, zero velocity)."""
