@@ -118,7 +118,7 @@ class _Limits:
     tau_max: FloatArray
     ws_lo: FloatArray  # (3,) workspace box
     ws_hi: FloatArray
-    t_E_U: FloatArray  # (3,) nominal probe origin in the flange frame
+    t_E_U: FloatArray  # (4,) nominal probe origin in the flange frame, homogeneous
 
     def tuples(self) -> tuple[tuple[float, ...], ...]:
         """(q_min, q_max, q_lo, q_hi, dq_max, tau_max, ws_lo, ws_hi) as tuples."""
@@ -202,7 +202,7 @@ class SimArm(Arm):
                 tau_max=np.asarray(d.tau_max, dtype=float),
                 ws_lo=np.asarray(cfg.workspace_lower_m, dtype=float),
                 ws_hi=np.asarray(cfg.workspace_upper_m, dtype=float),
-                t_E_U=np.array(world.tool.T_E_U.matrix[:3, 3], dtype=float))
+                t_E_U=np.array(world.tool.T_E_U.matrix[:, 3], dtype=float))
             cache = (world, lim, lim.tuples())
             self._limits_cache = cache
         return cache
@@ -294,8 +294,7 @@ class SimArm(Arm):
             tau = self._last_tau.copy()
         T_B_E = world.flange_pose_true()
         contact = world.contact_state()
-        tip = T_B_E[:3, :3] @ self._limits(world).t_E_U
-        tip += T_B_E[:3, 3]
+        tip = T_B_E[:3] @ self._limits(world).t_E_U
         fx, fy, fz = contact.measured_force_b.tolist()
         if contact.in_contact:
             rx, ry, rz = (contact.point_b - tip).tolist()

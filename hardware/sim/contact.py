@@ -166,7 +166,7 @@ class TissueContact:
         v = self.phantom.skin_lookup.at(points_b[:, :2])
         z = v[:, 2].copy()
         v[:, 2] = 1.0  # (m_x, m_y, 1): the unnormalised normal
-        inv = 1.0 / np.sqrt(np.einsum("ij,ij->i", v, v))
+        inv = 1.0 / np.sqrt(np.vecdot(v, v))
         v *= inv[:, None]
         return (z - points_b[:, 2]) * inv, v
 
@@ -190,7 +190,7 @@ class TissueContact:
         V = self._lookup.at_features(X7[:, 3:])  # (n + 1, 3): m_x, m_y, skin z
         e = V[:, 2] - X[:, 2]
         V[:, 2] = 1.0  # now the unnormalised normals m
-        s = np.einsum("ij,ij->i", V, V) ** -0.5
+        s = np.vecdot(V, V) ** -0.5
         centre_delta = float(e[-1] * s[-1])
         centre_normal = V[-1] * s[-1]
         e = e[:-1]
@@ -214,7 +214,7 @@ class TissueContact:
         M = np.array(((0.0, wz, -wy), (-wz, 0.0, wx), (wy, -wx, 0.0),
                       (vx - (wy * tz - wz * ty), vy - (wz * tx - wx * tz),
                        vz - (wx * ty - wy * tx))))
-        u = np.einsum("ij,ij->i", m, X[:-1] @ M)  # mᵢ · vᵢ
+        u = np.vecdot(m, X[:-1] @ M)  # mᵢ · vᵢ
         f = e * self._k_i
         f -= u * self._d_i
         np.maximum(f, 0.0, out=f)

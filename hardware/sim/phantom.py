@@ -399,7 +399,7 @@ class SkinLookup:
         of the query points (any strides)."""
         fc = np.maximum(F[:, 1:3], self._zero)  # the cell: clamped into the grid
         np.minimum(fc, self._hi, out=fc)
-        v = (F[:, None, :] @ self._cells.take(fc.astype(np.intp) @ self._stride, axis=0))[:, 0]
+        v = np.vecmat(F, self._cells.take(fc.astype(np.intp) @ self._stride, axis=0))
         if not self._border_is_table:
             out = (F[:, 1:3] != fc).any(axis=1)
             if out.any():

@@ -43,6 +43,7 @@ from autobiopsy.tool import ToolModel
 __all__ = ["SimWorld", "WorldConfig", "perturb"]
 
 FloatArray = NDArray[np.float64]
+_Vec3 = tuple[float, float, float]
 
 
 class WorldConfig(BaseModel):
@@ -139,7 +140,7 @@ class SimWorld(World):
         self._base_at_origin = bool(np.array_equal(self.T_W_B, np.eye(4)))
         # the robot's physics state is read once per step (or reset): cached under this key
         self._state_gen = 0
-        self._flange_cache: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
+        self._flange_cache: tuple[int, FloatArray, _Vec3, _Vec3, _Vec3] | None = None
         self._joint_cache: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
         self._last_position_cmd: tuple[bytes, bytes] | None = None
         self.tool_true = self._true_tool()
@@ -343,32 +344,38 @@ class SimWorld(World):
         self._update_contact()
 
     # --- stepping ------------------------------------------------------------------------
-    def _flange_state(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """True ``T_B_E`` and the flange origin's linear and angular velocity in B (cached
-        arrays, read from PyBullet once per step: do not modify them)."""
+    def _flange(self) -> tuple[FloatArray, _Vec3, _Vec3, _Vec3]:
+        """True ``T_B_E`` (cached array: do not modify it) and the flange origin's position,
+        linear and angular velocity in B as floats; read from PyBullet once per step."""
         cache = self._flange_cache
         if cache is None or cache[0] != self._state_gen:
             st = p.getLinkState(self.robot_id, self.flange_link, computeLinkVelocity=1,
                                 computeForwardKinematics=1, physicsClientId=self.client)
             T = _pose_from_state(st[4], st[5])
-            v, w = np.array(st[6]), np.array(st[7])
+            pos, v, w = tuple(st[4]), tuple(st[6]), tuple(st[7])
             if not self._base_at_origin:
                 R = self.T_B_W[:3, :3]
-                T, v, w = self.T_B_W @ T, R @ v, R @ w
-            cache = (self._state_gen, T, v, w)
+                T = self.T_B_W @ T
+                pos = tuple(T[:3, 3].tolist())
+                v, w = tuple((R @ v).tolist()), tuple((R @ w).tolist())
+            cache = (self._state_gen, T, pos, v, w)
             self._flange_cache = cache
-        return cache[1], cache[2], cache[3]
+        return cache[1], cache[2], cache[3], cache[4]
+
+    def _flange_state(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """True ``T_B_E`` (cached: do not modify it) and the flange origin's linear and
+        angular velocity in B."""
+        T, _, v, w = self._flange()
+        return T, np.array(v), np.array(w)
 
     def _update_contact(self) -> ContactState:
-        T_B_E, v, w = self._flange_state()
+        T_B_E, (ex, ey, ez), (vx, vy, vz), w = self._flange()
         T_B_U = T_B_E @ self._T_E_U_true
         ux, uy, uz = T_B_U[:3, 3].tolist()
-        ex, ey, ez = T_B_E[:3, 3].tolist()
         rx, ry, rz = ux - ex, uy - ey, uz - ez
-        vx, vy, vz = v.tolist()
-        wx, wy, wz = w.tolist()
+        wx, wy, wz = w
         v_u = (vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx))
-        return self.contact.step(T_B_U, v_u, self.dt, angular_velocity_b=(wx, wy, wz))
+        return self.contact.step(T_B_U, v_u, self.dt, angular_velocity_b=w)
 
     def step(self, n: int = 1) -> ContactState:
         """Advance physics and contact by ``n`` steps of ``time_step_s``; returns the contact
@@ -404,15 +411,15 @@ class SimWorld(World):
     # --- truth ---------------------------------------------------------------------------
     def flange_pose_true(self) -> FloatArray:
         """True ``T_B_E`` (4, 4) from PyBullet (a fresh array)."""
-        return self._flange_state()[0].copy()
+        return self._flange()[0].copy()
 
     def probe_pose_true(self) -> FloatArray:
         """True ``T_B_U = T_B_E · tool_true.T_E_U`` (4, 4)."""
-        return self._flange_state()[0] @ self.tool_true.T_E_U.matrix
+        return self._flange()[0] @ self.tool_true.T_E_U.matrix
 
     def camera_pose_true(self) -> FloatArray:
         """True ``T_B_C = T_B_E · tool_true.T_E_C`` (4, 4)."""
-        return self._flange_state()[0] @ self.tool_true.T_E_C.matrix
+        return self._flange()[0] @ self.tool_true.T_E_C.matrix
 
     def contact_state(self) -> ContactState:
         """The contact at the current pose (updated every step)."""
