@@ -215,11 +215,11 @@ class TissueContact:
                       (vx - (wy * tz - wz * ty), vy - (wz * tx - wx * tz),
                        vz - (wx * ty - wy * tx))))
         u = np.vecdot(m, X[:-1] @ M)  # mᵢ · vᵢ
+        s_touch = s * touching  # sᵢ on the touching samples, 0 elsewhere
         f = e * self._k_i
         f -= u * self._d_i
         np.maximum(f, 0.0, out=f)
-        f *= touching
-        f *= s  # fᵢ, N
+        f *= s_touch  # fᵢ, N
         force = (f * s) @ m
         moments = f @ X[:-1]  # Σ fᵢ·pᵢ and, last, Σ fᵢ
         total = float(moments[3])
@@ -234,7 +234,7 @@ class TissueContact:
             scale = mu * fn / (sx * sx + sy * sy + sz * sz
                                + self.config.friction_velocity_m_s**2) ** 0.5
             force = np.array([fx - scale * sx, fy - scale * sy, fz - scale * sz])
-        mean_delta = float((e * touching) @ s) / self._n
+        mean_delta = float(e @ s_touch) / self._n  # Σ δᵢ over the touching samples / n
         self.state = ContactState(
             force_b=force, measured_force_b=force + self._noise(), in_contact=True,
             indentation_m=centre_delta, mean_indentation_m=mean_delta,

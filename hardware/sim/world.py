@@ -12,6 +12,11 @@ to the probe (``applyExternalForce``, WORLD_FRAME, at the contact point), advanc
 contact model is explicit (:mod:`~autobiopsy.hardware.sim.contact`), not PyBullet's
 ``contactStiffness``; the phantom is a visual body only, nothing collides with it.
 
+Cost (``benchmarks/sim_step.py``): a step is PyBullet's ``stepSimulation`` plus the contact model
+plus bookkeeping; the arm's joint and flange states are read from PyBullet once per step (cached
+until the next step or :meth:`SimWorld.reset_arm`; callers get fresh arrays), and while the
+position servo runs its new targets go out in one array call (unchanged ones not at all).
+
 Frames: everything the API returns is in the robot base frame B. The robot base sits at
 ``base_position_m``/``base_yaw_rad`` in PyBullet's world frame W (default W = B); renderers that
 use PyBullet's camera need :attr:`SimWorld.T_W_B`.
