@@ -38,12 +38,12 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, ArmState, Capability, RobotDescription
-from autobiopsy.errors import ConfigError, DeviceFault, JointLimitExceeded, WorkspaceViolation
-from autobiopsy.hardware.sim.world import SimWorld
+from autobiopsy.errors import DeviceFault, JointLimitExceeded, WorkspaceViolation
+from autobiopsy.hardware.sim.world import SimWorld, world_from_context
 from autobiopsy.model import Pose
 from autobiopsy.tool import ToolModel
 
-__all__ = ["SimArm", "SimArmConfig", "world_from_context"]
+__all__ = ["SimArm", "SimArmConfig"]
 
 FloatArray = NDArray[np.float64]
 
@@ -131,18 +131,6 @@ def _beyond(values: list[float], lo: tuple[float, ...], hi: tuple[float, ...]) -
     """Some value below its lower or above its upper bound (exact: the sign of a float
     difference is the comparison)."""
     return min(map(sub, values, lo)) < 0.0 or max(map(sub, values, hi)) > 0.0
-
-
-def world_from_context(context: BuildContext, what: str) -> SimWorld:
-    """The shared :class:`SimWorld` of ``context`` or a :class:`ConfigError` saying how to
-    get one."""
-    world = context.world
-    if world is None:
-        raise ConfigError([f"{what}: simulated devices need `world: {{plugin: pybullet}}` in "
-                           "the profile"])
-    if not isinstance(world, SimWorld):
-        raise ConfigError([f"{what}: needs the pybullet world, got {type(world).__name__}"])
-    return world
 
 
 class SimArm(Arm):

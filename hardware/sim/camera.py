@@ -24,7 +24,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Capability, DepthCamera
-from autobiopsy.errors import ConfigError, DeviceError
+from autobiopsy.errors import DeviceError
+from autobiopsy.hardware.sim.world import world_from_context
 from autobiopsy.model import PointCloud, RGBDCapture
 
 __all__ = ["SimCameraConfig", "SimDepthCamera", "gl_projection", "gl_view", "intrinsics_matrix"]
@@ -213,6 +214,5 @@ class SimDepthCamera(DepthCamera):
 def make_camera(config: SimCameraConfig, context: BuildContext) -> SimDepthCamera:
     """Factory for the ``camera``/``pybullet`` component; needs ``context.world``."""
     if context.world is None:
-        raise ConfigError(["camera.pybullet: needs the simulated world (a `world:` section "
-                           "with the pybullet world in the profile)"])
+        world_from_context(context, "camera.pybullet")  # raises the ConfigError
     return SimDepthCamera(config, context)

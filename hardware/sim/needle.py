@@ -20,8 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Capability, NeedleDriver, NeedleState
 from autobiopsy.errors import DeviceFault, NeedleError
-from autobiopsy.hardware.sim.arm import world_from_context
-from autobiopsy.hardware.sim.world import SimWorld
+from autobiopsy.hardware.sim.world import SimWorld, world_from_context
 
 __all__ = ["SimNeedleConfig", "SimNeedleDriver", "make_needle_driver"]
 

@@ -2,24 +2,32 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from autobiopsy import hookimpl
 from autobiopsy.components import ComponentSpec
 from autobiopsy.context import BuildContext
-from autobiopsy.hardware.sim.arm import SimArmConfig, make_arm
-from autobiopsy.hardware.sim.camera import SimCameraConfig, make_camera
-from autobiopsy.hardware.sim.needle import SimNeedleConfig, make_needle_driver
-from autobiopsy.hardware.sim.ultrasound import SimUltrasoundConfig, make_ultrasound
-from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
+
+if TYPE_CHECKING:
+    from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 
 
 def make_world(config: WorldConfig, context: BuildContext) -> SimWorld:
     """Factory of ``world: pybullet``: one simulated rig seeded with the run's seed."""
+    from autobiopsy.hardware.sim.world import SimWorld
+
     return SimWorld(config, seed=context.seed)
 
 
 @hookimpl
 def autobiopsy_components() -> list[ComponentSpec]:
-    """This package's components."""
+    """This package's components (imported here, so that discovery stays light)."""
+    from autobiopsy.hardware.sim.arm import SimArmConfig, make_arm
+    from autobiopsy.hardware.sim.camera import SimCameraConfig, make_camera
+    from autobiopsy.hardware.sim.needle import SimNeedleConfig, make_needle_driver
+    from autobiopsy.hardware.sim.ultrasound import SimUltrasoundConfig, make_ultrasound
+    from autobiopsy.hardware.sim.world import WorldConfig
+
     return [
         ComponentSpec(kind="world", name="pybullet", config=WorldConfig, factory=make_world,
                       summary="PyBullet rig: iiwa 7 + tool, mannequin phantom, tissue contact"),

@@ -17,8 +17,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Capability, UltrasoundSource
-from autobiopsy.errors import ConfigError, DeviceError
+from autobiopsy.errors import DeviceError
 from autobiopsy.hardware.sim.ultrasound_model import BModeSettings, BModeSimulator
+from autobiopsy.hardware.sim.world import world_from_context
 from autobiopsy.model import UltrasoundFrame
 
 __all__ = ["SimUltrasound", "SimUltrasoundConfig", "make_ultrasound"]
@@ -101,6 +102,5 @@ class SimUltrasound(UltrasoundSource):
 def make_ultrasound(config: SimUltrasoundConfig, context: BuildContext) -> SimUltrasound:
     """Factory for the ``ultrasound``/``pybullet`` component; needs ``context.world``."""
     if context.world is None:
-        raise ConfigError(["ultrasound.pybullet: needs the simulated world (a `world:` "
-                           "section with the pybullet world in the profile)"])
+        world_from_context(context, "ultrasound.pybullet")  # raises the ConfigError
     return SimUltrasound(config, context)

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from autobiopsy import transforms as tf
+from autobiopsy.context import BuildContext
 from autobiopsy.devices import NeedleTruth, RobotDescription, TrueLesion, World
 from autobiopsy.errors import ConfigError, NeedleError
 from autobiopsy.hardware.sim import robot_urdf
@@ -45,7 +46,7 @@ from autobiopsy.hardware.sim.phantom import AIR, Phantom, PhantomConfig, seeded_
 from autobiopsy.model import Atlas, Pose
 from autobiopsy.tool import ToolModel
 
-__all__ = ["SimWorld", "WorldConfig", "perturb"]
+__all__ = ["SimWorld", "WorldConfig", "perturb", "world_from_context"]
 
 FloatArray = NDArray[np.float64]
 _Vec3 = tuple[float, float, float]
@@ -576,3 +577,15 @@ def _quat(R: FloatArray) -> list[float]:
         y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
     q = np.array([x, y, z, w])
     return list(q / np.linalg.norm(q))
+
+
+def world_from_context(context: BuildContext, what: str) -> SimWorld:
+    """The shared :class:`SimWorld` of ``context`` or a :class:`ConfigError` saying how to
+    get one."""
+    world = context.world
+    if world is None:
+        raise ConfigError([f"{what}: simulated devices need `world: {{plugin: pybullet}}` in "
+                           "the profile"])
+    if not isinstance(world, SimWorld):
+        raise ConfigError([f"{what}: needs the pybullet world, got {type(world).__name__}"])
+    return world
