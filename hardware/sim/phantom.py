@@ -675,37 +675,87 @@ class Phantom:
 
     # --- tissue --------------------------------------------------------------------------
     def tissue(self, points_b: ArrayLike) -> TissueSample:
-        """Tissue label, echogenicity and attenuation at undeformed points (N, 3) in B."""
+        """Tissue label, echogenicity and attenuation at undeformed points (N, 3) in B.
+
+        One pass: the skin height only (no gradient), the class (air, tissue, agar) as a
+        0/1/2 code and the three fields looked up from it, then the targets tested only at
+        agar points, one target at a time (the first target containing a point wins)."""
         cfg = self.config
         P = np.asarray(points_b, dtype=float).reshape(-1, 3)
         a, b = self._ab(P[:, :2])
         z = P[:, 2] - cfg.table_height_m
-        h, _, _ = self._height_fast(a, b)
+        h = self._height_only(a, b)
         inside = (h > 1e-6) & (z <= h) & (z >= 0.0)
-        label = np.where(inside, SOFT_TISSUE, AIR).astype(np.int16)
         ac, bc = cfg.agar_center_m
         sa, sb = cfg.agar_size_m
         agar = inside & (np.abs(a - ac) <= sa / 2) & (np.abs(b - bc) <= sb / 2) & (
             z >= h - cfg.agar_depth_m)
-        label[agar] = AGAR
-        echo = np.where(inside, cfg.tissue_echogenicity, 0.0)
-        att = np.where(inside, cfg.tissue_attenuation, cfg.air_attenuation)
-        echo[agar] = cfg.agar_echogenicity
-        att[agar] = cfg.agar_attenuation
+        code = inside.view(np.uint8) + agar.view(np.uint8)  # 0 air, 1 tissue, 2 agar
+        lut_l, lut_e, lut_a = self._class_tables
+        label = np.take(lut_l, code)
+        echo = np.take(lut_e, code)
+        att = np.take(lut_a, code)
         if len(self._lesion_c) and agar.any():
             idx = np.flatnonzero(agar)
             Q = P[idx]
-            d2 = ((Q[:, None, :] - self._lesion_c[None, :, :]) ** 2).sum(axis=2)
-            hit = d2 <= (self._lesion_r**2)[None, :]
-            any_hit = hit.any(axis=1)
-            if any_hit.any():
-                k = np.argmax(hit[any_hit], axis=1)
-                sel = idx[any_hit]
-                label[sel] = (LESION_LABEL_BASE + k).astype(np.int16)
-                echo[sel] = cfg.lesion_echogenicity
-                att[sel] = cfg.lesion_attenuation
-        return TissueSample(label=label, echogenicity=echo.astype(np.float32),
-                            attenuation_db_cm_mhz=att.astype(np.float32))
+            qx, qy, qz = Q[:, 0], Q[:, 1], Q[:, 2]
+            r2 = self._lesion_r**2
+            e_les = np.float32(cfg.lesion_echogenicity)
+            a_les = np.float32(cfg.lesion_attenuation)
+            for k in range(len(self._lesion_c) - 1, -1, -1):  # lowest k written last
+                cx, cy, cz = self._lesion_c[k]
+                d2 = (qx - cx) ** 2 + (qy - cy) ** 2 + (qz - cz) ** 2
+                sel = idx[d2 <= r2[k]]
+                if len(sel):
+                    label[sel] = LESION_LABEL_BASE + k
+                    echo[sel] = e_les
+                    att[sel] = a_les
+        return TissueSample(label=label, echogenicity=echo, attenuation_db_cm_mhz=att)
+
+    @cached_property
+    def _class_tables(self) -> tuple[NDArray[np.int16], NDArray[np.float32],
+                                     NDArray[np.float32]]:
+        """(label, echogenicity, attenuation) of the classes air, soft tissue, agar."""
+        cfg = self.config
+        return (np.array([AIR, SOFT_TISSUE, AGAR], np.int16),
+                np.array([0.0, cfg.tissue_echogenicity, cfg.agar_echogenicity], np.float32),
+                np.array([cfg.air_attenuation, cfg.tissue_attenuation, cfg.agar_attenuation],
+                         np.float32))
+
+    def _height_only(self, a: FloatArray, b: FloatArray) -> FloatArray:
+        """Skin height above the table (N,) at mannequin (a, b): the first channel of
+        :meth:`_interp`, with the same arithmetic, without the gradient channels."""
+        a0, b0, d, na, nb, _ = self._grid
+        inv = 1.0 / d
+        if len(a) > 2000:
+            coords = np.empty((2, len(a)))
+            np.subtract(b, b0, out=coords[0])
+            np.subtract(a, a0, out=coords[1])
+            coords *= inv
+            out: FloatArray = ndimage.map_coordinates(
+                self._grid_images[0], coords, order=1, mode="constant", cval=0.0)
+            return out
+        fa = (a - a0) * inv
+        fb = (b - b0) * inv
+        ia = fa.astype(np.int64)
+        ib = fb.astype(np.int64)
+        ta = fa - ia
+        tb = fb - ib
+        outside = (fa < 0.0) | (fb < 0.0) | (fa >= na - 1) | (fb >= nb - 1)
+        any_out = bool(outside.any())
+        if any_out:
+            ia = np.minimum(np.maximum(ia, 0), na - 2)
+            ib = np.minimum(np.maximum(ib, 0), nb - 2)
+        hk = self._grid_images[0].ravel()
+        k = ib * na + ia
+        ua = 1.0 - ta
+        ub = 1.0 - tb
+        v: FloatArray = (ua * ub) * hk[k] + (ta * ub) * hk[k + 1]
+        v += (ua * tb) * hk[k + na]
+        v += (ta * tb) * hk[k + na + 1]
+        if any_out:
+            v[outside] = 0.0
+        return v
 
     # --- organs and atlas ----------------------------------------------------------------
     def _liver_m(self) -> tuple[FloatArray, NDArray[np.int32], FloatArray]:
