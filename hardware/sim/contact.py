@@ -278,15 +278,30 @@ class TissueContact:
         c = T[:3, 3]
         n = st.normal_b
         rel = P - c
-        depth = np.maximum(-(rel @ n), 0.0)
-        s = np.abs(rel @ T[:3, 0])
-        e = np.abs(rel @ T[:3, 1])
-        half_s = self.probe.footprint_m / 2
-        half_e = cfg.face_elevation_m / 2
-        w = (np.exp(-((np.maximum(s - half_s, 0.0) / cfg.lateral_falloff_m) ** 2))
-             * np.exp(-((np.maximum(e - half_e, 0.0) / cfg.lateral_falloff_m) ** 2)))
-        mag = st.mean_indentation_m * scale * np.exp(-depth / cfg.compression_decay_m) * w
-        return -mag[:, None] * n[None, :]
+        # The same arithmetic as the plain expressions, written in place (fewer temporaries:
+        # the renderer calls this on ~10^4 points per frame).
+        mag = rel @ n
+        np.negative(mag, out=mag)
+        np.maximum(mag, 0.0, out=mag)  # depth below the face
+        mag /= -cfg.compression_decay_m
+        np.exp(mag, out=mag)
+        mag *= st.mean_indentation_m * scale
+        half = (self.probe.footprint_m / 2, cfg.face_elevation_m / 2)
+        for k in (0, 1):  # lateral, elevational fall-off beyond the face
+            t = rel @ T[:3, k]
+            np.abs(t, out=t)
+            t -= half[k]
+            np.maximum(t, 0.0, out=t)
+            t /= cfg.lateral_falloff_m
+            np.square(t, out=t)
+            np.negative(t, out=t)
+            np.exp(t, out=t)
+            if k == 0:
+                w = t
+            else:
+                w *= t
+        mag *= w
+        return mag[:, None] * (-n)[None, :]
 
     def deformed(self, points_ref: ArrayLike, iterations: int = 6) -> FloatArray:
         """Where reference (undeformed) tissue points (N, 3) are now: solves
