@@ -724,17 +724,11 @@ class Phantom:
 
     def _height_only(self, a: FloatArray, b: FloatArray) -> FloatArray:
         """Skin height above the table (N,) at mannequin (a, b): the first channel of
-        :meth:`_interp`, with the same arithmetic, without the gradient channels."""
+        :meth:`_interp` (bilinear in the grid, 0 outside it) without the gradient channels,
+        by direct gathers for any N (faster than ``map_coordinates`` for the renderer's
+        ~5000 points; equal to it within rounding, ~1e-17 m)."""
         a0, b0, d, na, nb, _ = self._grid
         inv = 1.0 / d
-        if len(a) > 2000:
-            coords = np.empty((2, len(a)))
-            np.subtract(b, b0, out=coords[0])
-            np.subtract(a, a0, out=coords[1])
-            coords *= inv
-            out: FloatArray = ndimage.map_coordinates(
-                self._grid_images[0], coords, order=1, mode="constant", cval=0.0)
-            return out
         fa = (a - a0) * inv
         fb = (b - b0) * inv
         ia = fa.astype(np.int64)
@@ -750,9 +744,10 @@ class Phantom:
         k = ib * na + ia
         ua = 1.0 - ta
         ub = 1.0 - tb
-        v: FloatArray = (ua * ub) * hk[k] + (ta * ub) * hk[k + 1]
-        v += (ua * tb) * hk[k + na]
-        v += (ta * tb) * hk[k + na + 1]
+        v: FloatArray = (ua * ub) * np.take(hk, k)
+        v += (ta * ub) * np.take(hk, k + 1)
+        v += (ua * tb) * np.take(hk, k + na)
+        v += (ta * tb) * np.take(hk, k + (na + 1))
         if any_out:
             v[outside] = 0.0
         return v
