@@ -449,9 +449,9 @@ class BModeSimulator:
         if self._adaptive:
             uniform, values = self._uniform_blocks(tissue_fn, M, displacement_fn)
             nb = self._node_block
-            power, att, air = self._combine(*(v.ravel()[nb][None] for v in values))
-            query = ~uniform.ravel()[nb]
-            idx = np.flatnonzero(query)
+            # np.take: several times faster than fancy indexing for these gathers.
+            power, att, air = self._combine(*(np.take(v, nb)[None] for v in values))
+            idx = np.flatnonzero(~np.take(uniform, nb))
         else:
             power = np.empty((1, n), np.float32)
             att = np.empty((1, n), np.float32)
@@ -460,14 +460,16 @@ class BModeSimulator:
         self.last_query_fraction = len(idx) / n
         if len(idx):
             n_sub = self._n_sub
-            sub = self._coarse_u.reshape(n_sub, n, 3)[:, idx].reshape(-1, 1, 3)
+            sub = np.take(self._coarse_u.reshape(n_sub, n, 3), idx, axis=1).reshape(-1, 1, 3)
             pts = cv2.transform(sub, M).reshape(n_sub, len(idx), 3)
             if u_c is not None:
-                pts -= u_c[idx][None]
+                pts -= np.take(u_c, idx, axis=0)[None]
             t = tissue_fn(pts.reshape(-1, 3))
             p_q, a_q, air_q = self._combine(*(np.asarray(v).reshape(n_sub, -1) for v in (
                 t.label, t.echogenicity, t.attenuation_db_cm_mhz)))
-            power[0, idx], att[0, idx], air[0, idx] = p_q[0], a_q[0], air_q[0]
+            np.put(power, idx, p_q)
+            np.put(att, idx, a_q)
+            np.put(air, idx, air_q)
         return power.reshape(Lc, Sc), att.reshape(Lc, Sc), air.reshape(Lc, Sc)
 
     def _combine(self, label: np.ndarray, echo: np.ndarray, atten: np.ndarray
