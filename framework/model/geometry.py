@@ -12,7 +12,7 @@ from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pydantic import Field, field_validator, model_validator
+from pydantic import field_validator, model_validator
 
 from autobiopsy import transforms as tf
 from autobiopsy.arrays import ArraySpec, Mat4, Points3
@@ -156,5 +156,3 @@ class Box(Record):
         p = np.asarray(points, dtype=float)
         return np.all((p >= self.lower) & (p <= self.upper), axis=-1)
 
-
-Weight = Annotated[float, Field(ge=0.0)]

@@ -164,6 +164,3 @@ class MotionResult(Record):
     force_max_n: float = 0.0
     out_of_contact_fraction: float = Field(ge=0.0, le=1.0, default=0.0)
 
-
-Points = Points3
-Vector = Vec3

@@ -17,8 +17,6 @@ from autobiopsy.errors import ConfigError, PluginError
 from autobiopsy.profiles.schema import Profile
 from autobiopsy.profiles.yamlsource import Key, SourceMap, load_yaml
 
-PROFILE_DIR_ENV = "AUTOBIOPSY_PROFILE_PATH"
-
 
 def _merge(base: Any, over: Any, smap: SourceMap, over_map: SourceMap, path: Key) -> Any:
     """Deep-merge ``over`` onto ``base``; a slot whose plugin changes is replaced whole."""
@@ -122,32 +120,22 @@ def validate_data(data: dict[str, Any], smap: SourceMap, file: str,
         profile = None
     # Validate each slot's params with its plugin's Config, even when the schema failed
     # elsewhere, so that every problem is reported at once.
-    for section, kinds in (("", ["world"]), ("devices", None), ("stages", None)):
-        group = data.get("world") if section == "" else data.get(section)
-        slots = {"world": group} if section == "" else (group if isinstance(group, dict) else {})
-        for kind, slot in slots.items():
-            if not isinstance(slot, dict) or not isinstance(slot.get("plugin"), str):
-                continue
-            path = (kind,) if section == "" else (section, kind)
-            if kinds is None and kind not in _known(section):
-                continue
-            try:
-                comp = reg.get(kind, slot["plugin"])
-            except PluginError as exc:
-                problems.append(f"{_where(smap, (*path, 'plugin'), file)}: "
-                                f"{'.'.join(path)}.plugin: {exc}")
-                continue
-            params = slot.get("params", {})
-            if params is None:
-                params = {}
-            if not isinstance(params, dict):
-                problems.append(f"{_where(smap, (*path, 'params'), file)}: "
-                                f"{'.'.join(path)}.params: must be a mapping")
-                continue
-            try:
-                comp.spec.config.model_validate(params)
-            except ValidationError as exc:
-                problems.extend(_format_errors(exc, smap, (*path, "params"), file))
+    for path, slot in _slots(data):
+        dotted = ".".join(path)
+        try:
+            comp = reg.get(path[-1], slot["plugin"])
+        except PluginError as exc:
+            problems.append(f"{_where(smap, (*path, 'plugin'), file)}: {dotted}.plugin: {exc}")
+            continue
+        params = slot.get("params") or {}
+        if not isinstance(params, dict):
+            problems.append(f"{_where(smap, (*path, 'params'), file)}: {dotted}.params: "
+                            "must be a mapping")
+            continue
+        try:
+            comp.spec.config.model_validate(params)
+        except ValidationError as exc:
+            problems.extend(_format_errors(exc, smap, (*path, "params"), file))
     if problems:
         return None, sorted(set(problems), key=_line_key)
     return profile, []
@@ -159,10 +147,21 @@ def _line_key(problem: str) -> tuple[str, int, str]:
     return (file, int(line) if line.isdigit() else 0, rest)
 
 
-def _known(section: str) -> set[str]:
+def _slots(data: dict[str, Any]) -> list[tuple[tuple[str, ...], dict[str, Any]]]:
+    """Every slot written in the profile data with a plugin name: (path, slot mapping).
+    Unknown slot names are left to the schema check, which reports them."""
     from autobiopsy.profiles.schema import Devices, Stages
 
-    return set((Devices if section == "devices" else Stages).model_fields)
+    out: list[tuple[tuple[str, ...], dict[str, Any]]] = []
+    candidates: list[tuple[tuple[str, ...], Any]] = [(("world",), data.get("world"))]
+    for section, model in (("devices", Devices), ("stages", Stages)):
+        group = data.get(section)
+        if isinstance(group, dict):
+            candidates += [((section, k), v) for k, v in group.items() if k in model.model_fields]
+    for path, slot in candidates:
+        if isinstance(slot, dict) and isinstance(slot.get("plugin"), str):
+            out.append((path, slot))
+    return out
 
 
 def find_profile(ref: str | Path) -> Path:
