@@ -11,9 +11,11 @@ distribution itself are loaded; third-party plugins must then be registered expl
 from __future__ import annotations
 
 import difflib
+import importlib
 import importlib.metadata as md
 import logging
 import os
+import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -72,6 +74,8 @@ KINDS: dict[str, KindInfo] = {
         KindInfo("clusterer", "stages", stages.Clusterer, "3-D points to lesions"),
         KindInfo("needle_planner", "stages", stages.NeedlePlanner, "needle plan per lesion"),
         KindInfo("evaluator", "stages", stages.Evaluator, "targeting error", many=True),
+        KindInfo("calibration", "stages", stages.Calibrator,
+                 "rig calibration (autobiopsy calibrate)", many=True),
     ]
 }
 """Every component kind, in build order (top-level, then devices, then stages)."""
@@ -91,24 +95,138 @@ def suggest(word: str, choices: Iterable[str]) -> str:
 
 Factory = Callable[[Any, BuildContext], Any]
 
+_REF = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
 
-@dataclass(frozen=True)
+
+def resolve_ref(ref: str) -> Any:
+    """The object a ``"package.module:attr"`` reference names (``attr`` may be dotted).
+
+    Raises:
+        ImportError: the module cannot be imported (as the import raised it).
+        AttributeError: the module has no such attribute.
+    """
+    module_name, _, attr = ref.partition(":")
+    obj: Any = importlib.import_module(module_name)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
 class ComponentSpec:
     """What a plugin declares for one component.
+
+    ``config`` and ``factory`` may be given as the objects themselves or, so that listing
+    and validating plugins imports nothing heavy, as ``"package.module:attr"`` strings
+    resolved (once) on first use of :attr:`config` / :attr:`factory`. A reference that
+    cannot be imported raises :class:`~autobiopsy.errors.PluginError` naming the component
+    and the plugin that declared it.
 
     Attributes:
         kind: profile slot kind (a key of :data:`KINDS`).
         name: unique within the kind, lowercase with dashes (``cht-cir``).
-        config: pydantic model of the parameters; should forbid unknown keys.
-        factory: ``factory(config, context)`` returning an instance of the kind's base class.
+        config: pydantic model of the parameters; should forbid unknown keys. Its module
+            should be light (pydantic, numpy, ``autobiopsy.model``): ``autobiopsy validate``
+            imports it.
+        factory: ``factory(config, context)`` returning an instance of the kind's base class;
+            only :meth:`Registry.create` resolves it.
         summary: one line for ``autobiopsy plugins``.
     """
 
+    __slots__ = ("_config", "_factory", "_plugin", "kind", "name", "summary")
     kind: str
     name: str
-    config: type[BaseModel]
-    factory: Factory
-    summary: str = ""
+    summary: str
+    _config: type[BaseModel] | str
+    _factory: Factory | str
+    _plugin: str
+
+    def __init__(self, kind: str, name: str, config: type[BaseModel] | str,
+                 factory: Factory | str, summary: str = "") -> None:
+        for what, value in (("config", config), ("factory", factory)):
+            if isinstance(value, str) and not _REF.match(value):
+                raise PluginError(f"{kind} {name!r}: {what} {value!r} is not a "
+                                  f"'package.module:attr' reference")
+        object.__setattr__(self, "kind", kind)
+        object.__setattr__(self, "name", name)
+        object.__setattr__(self, "summary", summary)
+        object.__setattr__(self, "_config", config)
+        object.__setattr__(self, "_factory", factory)
+        object.__setattr__(self, "_plugin", "")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"ComponentSpec is immutable (cannot set {name!r})")
+
+    def __repr__(self) -> str:
+        return (f"ComponentSpec(kind={self.kind!r}, name={self.name!r}, "
+                f"config={self.config_ref!r}, factory={self.factory_ref!r}, "
+                f"summary={self.summary!r})")
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ComponentSpec):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def _key(self) -> tuple[str, str, str, str, str]:
+        return (self.kind, self.name, self.config_ref, self.factory_ref, self.summary)
+
+    @staticmethod
+    def _ref_of(value: Any) -> str:
+        if isinstance(value, str):
+            return value
+        module = getattr(value, "__module__", None) or "?"
+        return f"{module}:{getattr(value, '__qualname__', None) or type(value).__qualname__}"
+
+    @property
+    def config_ref(self) -> str:
+        """``"package.module:attr"`` of the Config (without importing it)."""
+        return self._ref_of(self._config)
+
+    @property
+    def factory_ref(self) -> str:
+        """``"package.module:attr"`` of the factory (without importing it)."""
+        return self._ref_of(self._factory)
+
+    @property
+    def resolved(self) -> bool:
+        """Whether both the config and the factory are objects (imported)."""
+        return not isinstance(self._config, str) and not isinstance(self._factory, str)
+
+    def _resolve(self, what: str, ref: str) -> Any:
+        by = f" (plugin {self._plugin!r})" if self._plugin else ""
+        try:
+            return resolve_ref(ref)
+        except Exception as exc:  # an optional dependency missing, a typo in the reference
+            raise PluginError(f"{self.kind} {self.name!r}{by}: cannot import its {what} "
+                              f"{ref!r}: {type(exc).__name__}: {exc}") from exc
+
+    @property
+    def config(self) -> type[BaseModel]:
+        """The pydantic Config model (imported on first use)."""
+        value = self._config
+        if isinstance(value, str):
+            value = self._resolve("config", value)
+            if not (isinstance(value, type) and issubclass(value, BaseModel)):
+                by = f" (plugin {self._plugin!r})" if self._plugin else ""
+                raise PluginError(f"{self.kind} {self.name!r}{by}: config {self._config!r} "
+                                  f"is {value!r}, not a pydantic model class")
+            object.__setattr__(self, "_config", value)
+        return value
+
+    @property
+    def factory(self) -> Factory:
+        """``factory(config, context)`` (imported on first use)."""
+        value = self._factory
+        if isinstance(value, str):
+            value = self._resolve("factory", value)
+            if not callable(value):
+                by = f" (plugin {self._plugin!r})" if self._plugin else ""
+                raise PluginError(f"{self.kind} {self.name!r}{by}: factory "
+                                  f"{self._factory!r} is {value!r}, not callable")
+            object.__setattr__(self, "_factory", value)
+        return value
 
 
 @dataclass(frozen=True)
@@ -223,6 +341,8 @@ class Registry:
                               f"{spec.name!r}{suggest(spec.kind, KINDS)}; kinds: "
                               f"{', '.join(KINDS)}")
         key = (spec.kind, spec.name)
+        if not spec._plugin:
+            object.__setattr__(spec, "_plugin", plugin)  # named by a failed lazy import
         if key in self._components:
             other = self._components[key].plugin
             raise PluginError(f"{spec.kind} {spec.name!r} is provided by both {other!r} "
