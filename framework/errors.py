@@ -121,5 +121,10 @@ class EvaluationFailed(StageError):
     """The targeting error could not be measured."""
 
 
+class CalibrationError(StageError):
+    """A calibration could not be carried out or gives no usable result (e.g. too few usable
+    views); the message says how many views were usable and how many are needed."""
+
+
 class Interrupted(AutobiopsyError):
     """The run was interrupted by the operator (Ctrl-C)."""

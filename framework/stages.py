@@ -12,12 +12,14 @@ otherwise. Each stage raises only its own error family (see :mod:`autobiopsy.err
 from __future__ import annotations
 
 import abc
+import logging
 from collections.abc import Callable
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from pydantic import BaseModel
 
+from autobiopsy.calibration.model import CalibrationResult
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, Capability
 from autobiopsy.errors import ForceLimitExceeded, TargetUnreachable
@@ -40,6 +42,9 @@ from autobiopsy.model import (
     UltrasoundFrame,
 )
 from autobiopsy.tool import ToolModel
+
+if TYPE_CHECKING:
+    from autobiopsy.engine.rig import Rig
 
 
 class Stage(abc.ABC):  # noqa: B024 - a marker base; kinds declare the methods
@@ -263,7 +268,29 @@ class Evaluator(Stage):
         return None
 
 
+class Calibrator(Stage):
+    """Measures one calibration of the rig (``autobiopsy calibrate KIND PROFILE``): the
+    hand-eye ``T_E^C``, the probe ``T_E^U``, the needle guide's angle-to-pixel relation or the
+    ultrasound time offset (``measures``). It drives the rig's devices itself (the arm through
+    its joint motions, the guide, the sensors) and leaves the arm stopped.
+
+    Raises :class:`~autobiopsy.errors.CalibrationError` when too few views are usable (the
+    message says how many were and how many are needed), and device errors.
+    """
+
+    kind = "calibration"
+    measures: ClassVar[str] = ""
+    """The :data:`~autobiopsy.calibration.model.CalibrationKind` this calibrator measures."""
+
+    @abc.abstractmethod
+    def calibrate(self, rig: Rig, log: logging.Logger) -> CalibrationResult:
+        """Run the calibration on ``rig`` (built from the profile, devices connected, its
+        current calibration in ``rig.calibration``) and return the result, residuals before
+        (nominal values) and after (calibrated values)."""
+
+
 __all__ = [
+    "Calibrator",
     "Clusterer",
     "Controller",
     "Evaluator",

@@ -7,6 +7,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
+from autobiopsy.calibration import CalibrationFile
 from autobiopsy.components import KINDS, Registry
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Device, World
@@ -25,10 +26,16 @@ class Rig:
             only where the kind allows a list (``KindInfo.many``).
         components: kind (``evaluator.1`` for a second one) -> ``"plugin (distribution
             version)"``, for the report.
+        calibration: the profile's calibration file
+            (:class:`~autobiopsy.calibration.CalibrationFile`), or None: the arm's tool then
+            has the nominal (CAD) ``T_E_C`` and ``T_E_U``; with one, the measured ones
+            (:func:`autobiopsy.calibration.apply.apply`), and the guide and time-offset results
+            are read from here by whoever uses them.
     """
 
     slots: dict[str, list[tuple[str, Any]]] = field(default_factory=dict)
     components: dict[str, str] = field(default_factory=dict)
+    calibration: CalibrationFile | None = None
 
     def has(self, kind: str) -> bool:
         """Whether the profile fills ``kind``."""
@@ -135,4 +142,8 @@ def build_rig(profile: Profile, registry: Registry) -> Rig:
             rig.components[key] = f"{slot.plugin} ({comp.distribution} {comp.version})"
             if kind == "world":
                 base.world = instance
+    if profile.calibration is not None:
+        from autobiopsy.calibration import apply, file
+
+        apply.apply(rig, file.read(file.resolve(profile.calibration, profile.source)))
     return rig

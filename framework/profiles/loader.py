@@ -283,9 +283,23 @@ def validate_data(data: dict[str, Any], smap: SourceMap, file: str,
         except ValidationError as exc:
             problems.extend(_format_errors(exc, smap, (*path, "params"), file,
                                            comp.spec.config))
+    if profile is not None and profile.calibration is not None:
+        problems.extend(_calibration_problems(profile.calibration, smap, file))
     if problems:
         return None, sorted(set(problems), key=_line_key)
     return profile, []
+
+
+def _calibration_problems(ref: str, smap: SourceMap, file: str) -> list[str]:
+    """The problems of the calibration file ``calibration: ref`` names (none when it reads)."""
+    from autobiopsy.calibration import file as calfile
+
+    try:
+        calfile.read(calfile.resolve(ref, file))
+    except ConfigError as exc:
+        where = _where(smap, ("calibration",), file)
+        return [f"{where}: calibration: {p}" for p in exc.problems]
+    return []
 
 
 def _line_key(problem: str) -> tuple[str, int, str]:

@@ -126,6 +126,8 @@ class Profile(BaseModel):
         seed: seeds every random stream of the run (64 bits).
         devices, stages: the slot sections; top-level slots (``world``) are fields too.
         workflow, safety: procedure settings.
+        calibration: the rig's calibration file (``docs/calibration.md``), relative to the
+            profile's folder; None: the nominal (CAD) tool.
         source: the profile file (set by the loader).
     """
 
@@ -138,6 +140,10 @@ class Profile(BaseModel):
     stages: SlotGroup = Field(default_factory=SlotGroup)
     workflow: Workflow = Field(default_factory=Workflow)
     safety: SafetyLimits = Field(default_factory=SafetyLimits)
+    calibration: str | None = Field(
+        default=None, min_length=1,
+        description="a calibration file written by `autobiopsy calibrate` (relative to the "
+        "profile's folder): its measured T_E_C and T_E_U replace the tool's CAD values")
     source: str = ""
 
     def slots(self) -> dict[str, list[Slot]]:
