@@ -49,11 +49,15 @@ class NeedleErrors(_Section):
 
     Attributes:
         tilt_sd_rad: out-of-plane tilt of the guide (mechanical misalignment), SD per run.
-        angle_sd_rad: in-plane guide angle error, SD per insertion.
+        angle_offset_sd_rad: systematic in-plane guide angle offset (true − commanded: the
+            guide's zero after homing and the encoder-to-guide mounting), SD, drawn once per
+            run; what the guide calibration measures and the planner corrects.
+        angle_sd_rad: in-plane guide angle error, SD per insertion (the random part).
         deflection_per_m: lateral tip deflection = coefficient · depth² (1/m).
     """
 
     tilt_sd_rad: float = Field(default=0.0087, ge=0)
+    angle_offset_sd_rad: float = Field(default=0.0087, ge=0)
     angle_sd_rad: float = Field(default=0.0035, ge=0)
     deflection_per_m: float = Field(default=0.3, ge=0)
 
@@ -65,11 +69,14 @@ class UltrasoundNoise(_Section):
         speckle: fully developed speckle from the scatterer field (False: no speckle).
         electronic_noise_db: additive noise floor below the peak, dB (None: none).
         echo_clutter: strength of bright reverberation/echo blobs (0: none), relative.
+        latency_s: how late a frame arrives: a frame stamped at time t shows the probe where
+            it was at t − ``latency_s`` (what the time-offset calibration measures), seconds.
     """
 
     speckle: bool = True
     electronic_noise_db: float | None = Field(default=-45.0, le=0)
     echo_clutter: float = Field(default=1.0, ge=0)
+    latency_s: float = Field(default=0.05, ge=0, le=1.0)
 
 
 class ErrorModel(_Section):
@@ -107,8 +114,10 @@ def perfect() -> ErrorModel:
         camera_calibration=Calibration(),
         probe_calibration=Calibration(),
         tissue_compression=0.0,
-        needle=NeedleErrors(tilt_sd_rad=0.0, angle_sd_rad=0.0, deflection_per_m=0.0),
-        ultrasound=UltrasoundNoise(speckle=False, electronic_noise_db=None, echo_clutter=0.0),
+        needle=NeedleErrors(tilt_sd_rad=0.0, angle_offset_sd_rad=0.0, angle_sd_rad=0.0,
+                            deflection_per_m=0.0),
+        ultrasound=UltrasoundNoise(speckle=False, electronic_noise_db=None, echo_clutter=0.0,
+                                   latency_s=0.0),
         force_noise_sd_n=0.0,
     )
 

@@ -4,10 +4,11 @@ it, with the run's seeded errors (``errors.needle``), for the simulated world an
 Geometry in the true probe frame U (z along the beam, x along the image columns, the guide
 rotating in the x-z image plane about ``needle_guide.pivot_u``): the needle leaves the pivot
 along ``d_U = (sin θ cos τ, sin τ, cos θ cos τ)`` with ``θ`` the commanded guide angle plus the
-insertion's in-plane error (``angle_sd_rad``, drawn anew at each insertion) and ``τ`` the
-guide's out-of-plane tilt (``tilt_sd_rad``, fixed per run). The part in tissue bends sideways by
-``c·s²`` (``deflection_per_m`` = c, ``s`` the length past the skin entry) in a direction fixed
-per run. Lengths in metres, angles in radians; results in the robot base frame B.
+guide's systematic offset (``angle_offset_sd_rad``, fixed per run: what the guide calibration
+measures) plus the insertion's in-plane error (``angle_sd_rad``, drawn anew at each insertion)
+and ``τ`` the guide's out-of-plane tilt (``tilt_sd_rad``, fixed per run). The part in tissue
+bends sideways by ``c·s²`` (``deflection_per_m`` = c, ``s`` the length past the skin entry) in
+a direction fixed per run. Lengths in metres, angles in radians; results in the robot base frame B.
 
 Nothing here talks to PyBullet: the world passes the true probe pose and a test of which
 points are in tissue, so the physics runs and is tested on its own.
@@ -57,7 +58,7 @@ class NeedlePhysics:
         guide: the guide geometry (pivot, travel).
         errors: the needle error terms.
         rng: independent generator per stream name (``needle/tilt``, ``needle/deflection``,
-            ``needle/angle``), e.g. :meth:`SimWorld.rng`.
+            ``needle/angle``, ``needle/angle_offset``), e.g. :meth:`SimWorld.rng`.
     """
 
     def __init__(self, guide: NeedleGuideGeometry, errors: NeedleErrors,
@@ -67,6 +68,8 @@ class NeedlePhysics:
         self._tilt = float(rng("needle/tilt").normal(0.0, 1.0) * errors.tilt_sd_rad)
         self._bend_phase = float(rng("needle/deflection").uniform(0, 2 * np.pi))
         self._angle_rng = rng("needle/angle")
+        self._offset = float(rng("needle/angle_offset").normal(0.0, 1.0)
+                             * errors.angle_offset_sd_rad)
         self._angle = 0.0
         self._angle_err = 0.0
         self._depth = 0.0
@@ -97,11 +100,17 @@ class NeedlePhysics:
 
     def straight_u(self) -> tuple[FloatArray, FloatArray]:
         """The guide pivot (3,) and the straight needle's true unit direction (3,) in the
-        true probe frame U (commanded angle plus the insertion's error, and the tilt)."""
-        theta = self._angle + self._angle_err
+        true probe frame U (commanded angle plus the run's offset and the insertion's error,
+        and the tilt)."""
+        theta = self._angle + self._offset + self._angle_err
         tau = self._tilt
         d_u = np.array([np.sin(theta) * np.cos(tau), np.sin(tau), np.cos(theta) * np.cos(tau)])
         return np.asarray(self.guide.pivot_u, dtype=float), d_u
+
+    @property
+    def angle_offset_rad(self) -> float:
+        """The guide's systematic in-plane angle offset of this run (true − commanded), rad."""
+        return self._offset
 
     @property
     def tilt_rad(self) -> float:

@@ -7,6 +7,14 @@ by the contact model's displacement field, coupled where the face touches the sk
 physical needle when it is inserted (its bent shape in tissue, ``world.needle_polyline()``).
 The frame's ``probe_pose`` is left None: the engine stamps the NOMINAL pose from the arm,
 exactly as on the real rig.
+
+**Latency** (``errors.ultrasound.latency_s`` = L): like a frame that reaches the host over a
+PLUS/OpenIGTLink stream, a frame taken at simulated time t is stamped t (the time it arrives,
+``timestamp``) but shows the probe where it truly was at t − L (the image content is L older
+than its stamp), from the world's pose history (``world.probe_history``). The tissue's
+deformation, the contact footprint and the needle are those of time t (they change slowly
+while the probe moves; the latency is a property of the probe's motion). With L = 0 the frame
+shows the probe where it is now.
 """
 
 from __future__ import annotations
@@ -87,7 +95,7 @@ class SimUltrasound(UltrasoundSource):
         contact = world.contact
         state = world.contact_state()
         image = self.simulator.render(
-            world.phantom.tissue, np.asarray(world.probe_pose_true(), dtype=float),
+            world.phantom.tissue, self._shown_pose(world),
             displacement_fn=contact.displacement, footprint_fn=contact.footprint_contact,
             needle=world.needle_polyline(), targets=world.phantom.lesions)
         frame = UltrasoundFrame(image=image, spacing_mm=self.config.spacing_mm,
@@ -96,6 +104,18 @@ class SimUltrasound(UltrasoundSource):
                                 in_contact=bool(state.in_contact), index=self._index)
         self._index += 1
         return frame
+
+    @staticmethod
+    def _shown_pose(world: Any) -> np.ndarray:
+        """The true probe pose (4, 4) the frame shows: ``latency_s`` before now (see the
+        module docstring)."""
+        history = getattr(world, "probe_history", None)
+        latency = float(world.errors.ultrasound.latency_s)
+        if history is not None and latency > 0:
+            past = history.at(float(world.time_s) - latency)
+            if past is not None:
+                return np.asarray(past, dtype=float)
+        return np.asarray(world.probe_pose_true(), dtype=float)
 
 
 def make_ultrasound(config: SimUltrasoundConfig, context: BuildContext) -> SimUltrasound:

@@ -47,6 +47,7 @@ from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel, parse
 from autobiopsy.hardware.sim.needle_forces import NeedleForceConfig, NeedleForceModel
 from autobiopsy.hardware.sim.needle_physics import NeedlePhysics
 from autobiopsy.hardware.sim.phantom import AIR, Phantom, PhantomConfig, random_layout, seeded_rng
+from autobiopsy.hardware.sim.pose_history import PoseHistory
 from autobiopsy.model import Atlas, Config, Pose, SurfaceMesh
 from autobiopsy.tool import ToolModel
 
@@ -192,6 +193,8 @@ class SimWorld(World):
         self._last_position_cmd: tuple[bytes, bytes] | None = None
         self.tool_true = self._true_tool()
         self._T_E_U_true = self.tool_true.T_E_U.matrix
+        latency = self.errors.ultrasound.latency_s
+        self.probe_history = PoseHistory(latency, self.dt) if latency > 0 else None
         # --- patient and contact
         self.phantom = Phantom(cfg.phantom, seed=self.seed,
                                keypoint_placement_sd_m=self.errors.keypoint_placement_sd_m)
@@ -383,6 +386,8 @@ class SimWorld(World):
         self.command_positions(np.asarray(q, dtype=float))
         self.arm_mode = "hold"
         self.contact.reset()
+        if self.probe_history is not None:
+            self.probe_history.clear()  # a teleport: no motion before it to show late
         self._update_contact()
 
     # --- stepping ------------------------------------------------------------------------
@@ -413,6 +418,8 @@ class SimWorld(World):
     def _update_contact(self) -> ContactState:
         T_B_E, (ex, ey, ez), (vx, vy, vz), w = self._flange()
         T_B_U = T_B_E @ self._T_E_U_true
+        if self.probe_history is not None:  # for the ultrasound's latency
+            self.probe_history.append(self.time_s, T_B_U)
         ux, uy, uz = T_B_U[:3, 3].tolist()
         rx, ry, rz = ux - ex, uy - ey, uz - ez
         wx, wy, wz = w

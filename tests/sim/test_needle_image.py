@@ -43,8 +43,8 @@ def _probe() -> np.ndarray:
 
 def _needle(tilt_deg: float, deflection_per_m: float = 0.0) -> tuple[NeedlePhysics, np.ndarray]:
     """The true needle (and its in-tissue polyline in B) for a guide tilted by ``tilt_deg``."""
-    errors = NeedleErrors(tilt_sd_rad=float(np.deg2rad(tilt_deg)), angle_sd_rad=0.0,
-                          deflection_per_m=deflection_per_m)
+    errors = NeedleErrors(tilt_sd_rad=float(np.deg2rad(tilt_deg)), angle_offset_sd_rad=0.0,
+                          angle_sd_rad=0.0, deflection_per_m=deflection_per_m)
     physics = NeedlePhysics(NeedleGuideGeometry(), errors, lambda stream: _Fixed())  # type: ignore[arg-type, return-value]
     physics.set(ANGLE, DEPTH)
     g = physics.geometry(_probe(), lambda p: p[:, 2] < SKIN, samples=61)

@@ -31,8 +31,8 @@ def _probe(height: float = 0.12) -> np.ndarray:
 
 def test_perfect_needle_is_straight_along_the_commanded_angle() -> None:
     guide = NeedleGuideGeometry()
-    needle = NeedlePhysics(guide, NeedleErrors(tilt_sd_rad=0.0, angle_sd_rad=0.0,
-                                               deflection_per_m=0.0), _rng)
+    needle = NeedlePhysics(guide, NeedleErrors(tilt_sd_rad=0.0, angle_offset_sd_rad=0.0,
+                                               angle_sd_rad=0.0, deflection_per_m=0.0), _rng)
     assert needle.truth(_probe(), _below_skin) is None  # retracted
     theta, depth = np.deg2rad(30.0), 0.08
     needle.set(theta, depth)
@@ -53,8 +53,8 @@ def test_perfect_needle_is_straight_along_the_commanded_angle() -> None:
 def test_deflection_grows_with_the_square_of_the_length_in_tissue() -> None:
     guide = NeedleGuideGeometry()
     c = 0.3
-    needle = NeedlePhysics(guide, NeedleErrors(tilt_sd_rad=0.0, angle_sd_rad=0.0,
-                                               deflection_per_m=c), _rng)
+    needle = NeedlePhysics(guide, NeedleErrors(tilt_sd_rad=0.0, angle_offset_sd_rad=0.0,
+                                               angle_sd_rad=0.0, deflection_per_m=c), _rng)
     needle.set(0.0, 0.09)
     g = needle.geometry(_probe(), _below_skin)
     straight = g.pivot + np.outer(np.linspace(0.0, 0.09, len(g.curve)), g.direction)
@@ -66,8 +66,8 @@ def test_deflection_grows_with_the_square_of_the_length_in_tissue() -> None:
 
 def test_each_insertion_draws_a_new_angle_error_and_depth_is_bounded() -> None:
     guide = NeedleGuideGeometry()
-    needle = NeedlePhysics(guide, NeedleErrors(tilt_sd_rad=0.0, angle_sd_rad=0.01,
-                                               deflection_per_m=0.0), _rng)
+    needle = NeedlePhysics(guide, NeedleErrors(tilt_sd_rad=0.0, angle_offset_sd_rad=0.0,
+                                               angle_sd_rad=0.01, deflection_per_m=0.0), _rng)
     axes = []
     for _ in range(2):
         needle.set(0.2, 0.05)
