@@ -24,11 +24,13 @@ if TYPE_CHECKING:
         Detection,
         Insertion,
         Lesion,
+        RGBDCapture,
         StepRecord,
         TargetingResult,
         TrialReport,
         UltrasoundFrame,
     )
+    from autobiopsy.tool import ToolModel
 
 PROJECT = "autobiopsy"
 hookspec = pluggy.HookspecMarker(PROJECT)
@@ -69,6 +71,15 @@ def autobiopsy_frame_acquired(
 
 
 @hookspec
+def autobiopsy_capture_acquired(
+    capture: RGBDCapture, arm_state: ArmState, tool: ToolModel, run_id: str, run_dir: str,
+) -> None:
+    """An RGB-D capture was taken (``capture.camera_pose`` is ``T_B^C``, its cloud in B);
+    ``arm_state`` is the arm's state read with it and ``tool`` the arm's nominal tool model
+    (``T_E^U``, ``T_E^C``), so a recorder can keep what replaying the run needs."""
+
+
+@hookspec
 def autobiopsy_lesion_found(lesion: Lesion, run_id: str, run_dir: str) -> None:
     """The clusterer localised a lesion (centroid in B, metres)."""
 
@@ -84,4 +95,8 @@ def autobiopsy_insertion_finished(
 
 @hookspec
 def autobiopsy_run_finished(report: TrialReport, run_dir: str, extra: dict[str, Any]) -> None:
-    """The run ended (any status); ``report.json`` in ``run_dir`` is final."""
+    """The run ended (any status); ``report.json`` in ``run_dir`` is final.
+
+    ``extra["data"]`` is what the steps produced, by name (``capture``, ``atlas``,
+    ``registration``, ``patch``, ``path``, ``frames``, ``motions``, ``clusters``, ...; only
+    those of the steps that ran), for an observer to read and not to change."""

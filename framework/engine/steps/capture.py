@@ -18,12 +18,15 @@ class Capture(Step):
     def run(self, ctx: StepContext) -> dict[str, Any]:
         arm, camera = ctx.rig.one("arm"), ctx.rig.one("camera")
         raw = camera.capture()
-        T_B_C = arm.tool.camera_pose(arm.state().flange_pose)
+        state = arm.state()
+        T_B_C = arm.tool.camera_pose(state.flange_pose)
         cloud = raw.cloud if raw.cloud.frame == "B" else raw.cloud.transformed(
             Pose(matrix=T_B_C.matrix, parent="B", child=raw.cloud.frame))
         capture = type(raw).model_validate({**dict(raw), "cloud": cloud,
                                             "camera_pose": T_B_C})
         ctx.data["capture"] = capture
+        ctx.notify("autobiopsy_capture_acquired", capture=capture, arm_state=state,
+                   tool=arm.tool, run_id=ctx.run_id, run_dir=str(ctx.run_dir))
         files = ctx.recorder.capture(capture)
         ctx.report.artifacts.update({f"capture_{k}": v for k, v in files.items()})
         return {"points": len(cloud), "image": list(capture.rgb.shape[:2])}
