@@ -1,10 +1,13 @@
-# A rehearsal of the lab: the real adapters (arm: kst-iiwa over the KST wire protocol,
-# needle_driver: dynamixel-ings over Dynamixel Protocol 2.0) talk to emulators that the
-# emulated-lab world starts (the KST server on a free loopback port, the bus on a
-# pseudo-terminal) and backs with the simulated rig, so the PyBullet iiwa and needle move.
-# `world` as a device address means "where the world's emulator listens" (the world also
-# fixes the set-point periods and the guide's IDs and mechanics). Camera and ultrasound stay
-# the simulated ones. See docs/hardware.md, "The emulated lab".
+# A rehearsal of the lab: the four real adapters talk to emulators that the emulated-lab
+# world starts and backs with the one simulated rig:
+#   arm: kst-iiwa over the KST wire protocol (the KST server on a free loopback port),
+#   needle_driver: dynamixel-ings over Dynamixel Protocol 2.0 (the bus on a pseudo-terminal),
+#   ultrasound: plus-igtl over OpenIGTLink (a PLUS-like server streaming the simulated probe),
+#   camera: realsense playing a .db3 the world recorded of its simulated camera at the camera
+#     view (rendered when the world is built: a fixed capture, see docs/hardware.md).
+# `world` as a device parameter means "what the world's emulator publishes" (addresses, the
+# set-point periods, the guide's IDs and mechanics, the recording). See docs/hardware.md,
+# "The emulated lab".
 extends: sim-impedance.yaml
 name: emulated-lab
 world:
@@ -13,6 +16,11 @@ world:
     errors: default
     phantom:
       center_xy_m: [0.66, 0.0]
+    realsense:
+      view: &camera_view     # the camera view below: the world records what it sees there
+        position_m: [0.66, 0.10, 0.55]
+        look_at_m: [0.66, 0.10, 0.0]
+        right_m: [1.0, 0.0, 0.0]
 devices:
   arm:
     plugin: kst-iiwa
@@ -29,8 +37,19 @@ devices:
       reply_margin_s: 2.0    # each reply steps the world, sharing the GIL with the SDK's busy reads
       move_timeout_s: 600    # wall clock: every bus packet steps the world's physics, so a
                              # move takes longer than its bus time (≈ 5× on a loaded machine)
+  ultrasound:
+    plugin: plus-igtl
+    params:
+      host: world            # address and device name of the world's PLUS emulator
+      frame_timeout_s: 10.0  # wall clock: a frame is rendered once the world stands still
+  camera:
+    plugin: realsense
+    params:
+      source: world          # file:<the world's recording>, looped, no warm-up
 stages:
   controller:
     plugin: impedance
     params:
       joint_speed_fraction: 0.1   # SmartServo caps joint speeds at 10 % of the limits
+workflow:
+  camera_view: *camera_view

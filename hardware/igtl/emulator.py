@@ -42,7 +42,8 @@ Fault = Literal["bad_crc", "split_header", "stall", "close_mid_frame", "truncate
 FAULTS: tuple[str, ...] = ("bad_crc", "split_header", "stall", "close_mid_frame", "truncated",
                            "wrong_body_size", "wrong_pixel_type")
 
-ImageFn = Callable[[], np.ndarray]
+#: Returns the next frame, or None for no frame this tick (nothing is sent).
+ImageFn = Callable[[], np.ndarray | None]
 
 
 def image_message_bytes(image: np.ndarray, ijk_to_ras: np.ndarray, device: str,
@@ -59,7 +60,8 @@ class IgtlImageServer:
     docstring).
 
     Args:
-        image_fn: returns the next (H, W) uint8 frame; called from the streaming thread.
+        image_fn: returns the next (H, W) uint8 frame, or None to send nothing this tick;
+            called from the streaming thread.
         rate_hz: frames per second.
         port: TCP port (0: any free one; read :attr:`port` after :meth:`start`).
         host: address to bind (default loopback only).
@@ -227,12 +229,20 @@ class IgtlImageServer:
                 next_t = time.monotonic()
                 continue
             data = self._encode(fault)
+            if data is None:  # no frame this tick: the fault waits for the next one
+                if fault is not None:
+                    with self._lock:
+                        self._faults.insert(0, fault)
+                continue
             for c in clients:
                 self._send(c, data, fault)
             self.sent += 1
 
-    def _encode(self, fault: str | None) -> bytes:
-        image = np.ascontiguousarray(self.image_fn(), dtype=np.uint8)
+    def _encode(self, fault: str | None) -> bytes | None:
+        raw = self.image_fn()
+        if raw is None:
+            return None
+        image = np.ascontiguousarray(raw, dtype=np.uint8)
         origin = self.origin_px if self.origin_px is not None else (image.shape[1] / 2.0, 0.0)
         m = image_to_probe_mm(self.spacing_mm, origin)
         if fault == "wrong_pixel_type":

@@ -67,7 +67,9 @@ class RealSenseConfig(Config):
     Attributes:
         source: ``live`` (the first RealSense found), ``serial:NNNN`` (that device) or
             ``file:PATH`` (a ``.db3`` recording, or a ``.bag`` from an older SDK; a relative
-            path is relative to the working directory).
+            path is relative to the working directory); ``world``: the recording the
+            profile's world publishes (``world: emulated-lab``), filled in when the rig is
+            built.
         width, height, fps: stream mode requested from a live camera (both streams); a
             recording plays the streams it holds.
         warmup_frames: framesets dropped after start (None: 30 live — about 1 s at 30 fps
@@ -91,7 +93,7 @@ class RealSenseConfig(Config):
     @field_validator("source")
     @classmethod
     def _source(cls, value: str) -> str:
-        if value == "live":
+        if value in ("live", "world"):  # world: an emulated world's recording (rig build)
             return value
         kind, _, rest = value.partition(":")
         if kind == "serial" and rest.strip():
