@@ -12,11 +12,25 @@ formula; the loop uses pinocchio and PyBullet's own conversions).
 
 from __future__ import annotations
 
+import functools
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 FloatArray = NDArray[np.float64]
+
+
+@functools.cache
+def _rotation() -> type[Rotation]:
+    """SciPy's Rotation, imported on first use (SciPy costs ~0.6 s to import, and light
+    commands such as ``autobiopsy validate`` import this module)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 __all__ = [
     "apply",
@@ -71,22 +85,22 @@ def apply(T: ArrayLike, points: ArrayLike) -> FloatArray:
 
 def rotx(angle: float) -> FloatArray:
     """Rotation matrix about x by ``angle`` radians."""
-    return Rotation.from_euler("x", angle).as_matrix()
+    return _rotation().from_euler("x", angle).as_matrix()
 
 
 def roty(angle: float) -> FloatArray:
     """Rotation matrix about y by ``angle`` radians."""
-    return Rotation.from_euler("y", angle).as_matrix()
+    return _rotation().from_euler("y", angle).as_matrix()
 
 
 def rotz(angle: float) -> FloatArray:
     """Rotation matrix about z by ``angle`` radians."""
-    return Rotation.from_euler("z", angle).as_matrix()
+    return _rotation().from_euler("z", angle).as_matrix()
 
 
 def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
     """URDF fixed-axis roll-pitch-yaw (radians) to a rotation matrix: Rz(yaw) Ry(pitch) Rx(roll)."""
-    return Rotation.from_euler("xyz", (roll, pitch, yaw)).as_matrix()  # lower case: extrinsic
+    return _rotation().from_euler("xyz", (roll, pitch, yaw)).as_matrix()  # lower case: extrinsic
 
 
 def from_axis_angle(axis: ArrayLike, angle: float) -> FloatArray:
@@ -96,12 +110,12 @@ def from_axis_angle(axis: ArrayLike, angle: float) -> FloatArray:
     n = np.linalg.norm(a)
     if n < 1e-12:
         return np.eye(3)
-    return Rotation.from_rotvec(a * (angle / n)).as_matrix()
+    return _rotation().from_rotvec(a * (angle / n)).as_matrix()
 
 
 def axis_angle(R: ArrayLike) -> FloatArray:
     """Rotation vector (axis times angle, radians, angle in [0, π]) of a 3x3 rotation matrix."""
-    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_rotvec()
+    return _rotation().from_matrix(np.asarray(R, dtype=float)).as_rotvec()
 
 
 def rotation_error(R_current: ArrayLike, R_desired: ArrayLike) -> FloatArray:
@@ -113,13 +127,13 @@ def rotation_error(R_current: ArrayLike, R_desired: ArrayLike) -> FloatArray:
 
 def orthonormalize(R: ArrayLike) -> FloatArray:
     """Closest rotation matrix to ``R`` in the Frobenius norm (a proper rotation, det +1)."""
-    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_matrix()
+    return _rotation().from_matrix(np.asarray(R, dtype=float)).as_matrix()
 
 
 def quaternion(R: ArrayLike) -> FloatArray:
     """Unit quaternion ``(x, y, z, w)`` (scalar last, PyBullet's order; ``w >= 0``) of a 3x3
     rotation matrix."""
-    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_quat(canonical=True)
+    return _rotation().from_matrix(np.asarray(R, dtype=float)).as_quat(canonical=True)
 
 
 def look_rotation(z_axis: ArrayLike, reference_y: ArrayLike = (0.0, 1.0, 0.0)) -> FloatArray:

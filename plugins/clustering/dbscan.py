@@ -11,38 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 from sklearn.cluster import DBSCAN
 
 from autobiopsy.clustering import Downsampled
-from autobiopsy.plugins.clustering.common import VoxelClusterer, VoxelConfig
-
-
-class DbscanConfig(VoxelConfig):
-    """Parameters of ``dbscan``.
-
-    Attributes:
-        eps_mm: ε, the neighbourhood radius, millimetres. A swept scan images a lesion in
-            slices one frame spacing apart, so ε must exceed that spacing (and stay below
-            the gap between lesions).
-        min_samples: γ, the (weighted) number of points within ε that makes a core point.
-        weighted: weight each voxel by the raw points it stands for (False: count voxels).
-        voxel_mm: as in :class:`~.common.VoxelConfig`; 2 mm here (ε/3): the work per point
-            grows with the number of voxels within ε, and the weighted centroids do not
-            depend on the voxel size.
-    """
-
-    voxel_mm: float = Field(
-        default=2.0, ge=0.0, le=10.0,
-        description="voxel edge, mm (0: none). At most 10 mm, half the largest (20 mm) target: "
-                    "a coarser grid averages a lesion's points with its surroundings.")
-
-    eps_mm: float = Field(
-        default=6.0, gt=0.0, le=50.0,
-        description="ε, the neighbourhood radius, mm. At most 50 mm, half the 100 mm agar block "
-                    "and 2.5× the largest target: a wider ε joins separate lesions into one.")
-    min_samples: int = Field(default=20, ge=1)
-    weighted: bool = True
+from autobiopsy.plugins.clustering.common import VoxelClusterer
+from autobiopsy.plugins.clustering.config import DbscanConfig
 
 
 class DbscanClusterer(VoxelClusterer):

@@ -16,33 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 from sklearn.cluster import HDBSCAN
 
 from autobiopsy.clustering import Downsampled, merge_close_clusters
-from autobiopsy.plugins.clustering.common import VoxelClusterer, VoxelConfig
-
-
-class HdbscanConfig(VoxelConfig):
-    """Parameters of ``hdbscan``.
-
-    Attributes:
-        min_cluster_size: smallest cluster, in clustered (voxel) points.
-        min_samples: neighbours that make a core point (None: ``min_cluster_size``).
-        merge_mm: clusters whose nearest points are closer than this are merged, millimetres
-            (at least the spacing between scan frames; below the gap between lesions).
-        allow_single_cluster: allow the whole set to be one cluster (a scan with one lesion).
-        min_probability: cluster members with a lower membership strength become noise.
-    """
-
-    min_cluster_size: int = Field(default=15, ge=2)
-    min_samples: int | None = Field(default=None, ge=1)
-    merge_mm: float = Field(
-        default=6.0, ge=0.0, le=50.0,
-        description="clusters closer than this are merged, mm. At most 50 mm, half the 100 mm "
-                    "agar block: a wider merge distance joins separate lesions into one.")
-    allow_single_cluster: bool = True
-    min_probability: float = Field(default=0.2, ge=0.0, le=1.0)
+from autobiopsy.plugins.clustering.common import VoxelClusterer
+from autobiopsy.plugins.clustering.config import HdbscanConfig
 
 
 class HdbscanClusterer(VoxelClusterer):

@@ -38,14 +38,14 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
-from autobiopsy.context import MAX_FORCE_LIMIT_N, BuildContext
+from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, ArmState, Capability, ImpedanceSettings
 from autobiopsy.errors import ControlError
 from autobiopsy.kinematics import IkOptions, RobotModel
 from autobiopsy.model import MotionResult, Pose
-from autobiopsy.plugins.control.motion import KinematicController, MotionConfig, shifted
+from autobiopsy.plugins.control.config import ImpedanceConfig
+from autobiopsy.plugins.control.motion import KinematicController, shifted
 from autobiopsy.plugins.control.safety import ForceWatchdog
 from autobiopsy.plugins.control.trajectory import JointSegment
 
@@ -55,40 +55,6 @@ __all__ = ["ImpedanceConfig", "ImpedanceController"]
 
 #: Largest b_j·dt / M_jj allowed for the joint-space share b_j of the Cartesian damping.
 _DAMPING_BOUND = 0.5
-
-
-class ImpedanceConfig(MotionConfig):
-    """Parameters of the ``impedance`` controller (see :class:`MotionConfig` for the shared
-    speeds and tolerances).
-
-    Attributes:
-        stiffness_trans_n_per_m: translational stiffness k_t, N/m (Sunrise: 0–5000).
-        stiffness_rot_nm_per_rad: rotational stiffness k_r, N·m/rad (Sunrise: 0–300).
-        damping_ratio: ζ (Sunrise: 0.1–1.0, default 0.7).
-        stiffness_null: null-space stiffness; torque path: k_n in 1/s² (the torque is scaled by
-            M(q)); native path: passed to the arm (N·m/rad).
-        inertia_update_s: how often the task-space inertia Λ(q) behind the damping is
-            recomputed, seconds.
-        desired_force_n: contact force to hold along the probe axis, N.
-        force_gain_m_per_ns: force-loop gain k_f (set-point shift rate per newton of error).
-        max_offset_m: largest set-point shift beyond a contact target along the probe axis.
-        force_tolerance_n: at a contact target, settled when |F − F_d| is below this.
-        ik_limit_margin_rad: IK solutions keep this far inside the joint limits.
-    """
-
-    stiffness_trans_n_per_m: float = Field(default=600.0, ge=0, le=5000)
-    stiffness_rot_nm_per_rad: float = Field(default=150.0, ge=0, le=300)
-    damping_ratio: float = Field(default=0.7, ge=0.1, le=1.0)
-    stiffness_null: float = Field(default=10.0, ge=0)
-    inertia_update_s: float = Field(default=0.01, gt=0, le=1.0)
-    desired_force_n: float = Field(
-        default=5.0, ge=0, le=MAX_FORCE_LIMIT_N,
-        description="contact force to hold along the probe axis, N; at most 50 N, the highest "
-                    "force limit a profile may set (safety.force_limit_n).")
-    force_gain_m_per_ns: float = Field(default=0.01, ge=0)
-    max_offset_m: float = Field(default=0.03, gt=0, le=0.1)
-    force_tolerance_n: float = Field(default=0.5, gt=0)
-    ik_limit_margin_rad: float = Field(default=0.05, ge=0)
 
 
 class ImpedanceController(KinematicController):

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
 from autobiopsy import transforms as tf
-from autobiopsy.context import MAX_FORCE_LIMIT_N, BuildContext
+from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, ArmState
 from autobiopsy.kinematics import RobotModel
-from autobiopsy.model import Config, MotionResult, Pose
+from autobiopsy.model import MotionResult, Pose
+from autobiopsy.plugins.control.config import MotionConfig
 from autobiopsy.plugins.control.safety import ForceWatchdog
 from autobiopsy.plugins.control.trajectory import JointSegment, segment_duration
 from autobiopsy.stages import Controller
@@ -25,44 +25,6 @@ from autobiopsy.stages import Controller
 FloatArray = NDArray[np.float64]
 
 __all__ = ["KinematicController", "MotionConfig"]
-
-
-class MotionConfig(Config):
-    """Speeds and tolerances common to both controllers (metres, radians, seconds, newtons).
-
-    Attributes:
-        contact_speed_m_s: mean probe speed between contact targets (scanning).
-        free_speed_m_s: mean probe speed in free space.
-        angular_speed_rad_s: mean probe rotation speed.
-        joint_speed_fraction: peak joint speed as a fraction of the velocity limits.
-        min_segment_s: shortest point-to-point motion.
-        approach_height_m: hover distance above a contact target, along the probe axis.
-        approach_speed_m_s: speed of the final approach along the probe axis.
-        approach_trigger_m: contact targets farther than this from the probe are approached
-            from the hover pose; nearer ones (the next pose of a sweep) are slid to.
-        settle_time_s: longest hold at a target after the motion, waiting to settle.
-        position_tolerance_m: a target counts as reached within this distance.
-        contact_threshold_n: axial force above which the probe counts as in contact when the
-            arm does not report contact itself.
-    """
-
-    contact_speed_m_s: float = Field(default=0.010, gt=0, le=0.25)
-    free_speed_m_s: float = Field(default=0.10, gt=0, le=1.0)
-    angular_speed_rad_s: float = Field(default=0.5, gt=0, le=3.0)
-    joint_speed_fraction: float = Field(default=0.5, gt=0, le=1.0)
-    min_segment_s: float = Field(default=0.05, ge=0)
-    approach_height_m: float = Field(default=0.020, ge=0, le=0.2)
-    approach_speed_m_s: float = Field(default=0.010, gt=0, le=0.1)
-    approach_trigger_m: float = Field(default=0.030, gt=0)
-    settle_time_s: float = Field(
-        default=0.3, ge=0, le=10.0,
-        description="longest hold at a target waiting to settle, s; at most 10 s (a longer "
-                    "wait at each of hundreds of scan poses is a typo).")
-    position_tolerance_m: float = Field(default=0.001, gt=0)
-    contact_threshold_n: float = Field(
-        default=0.5, ge=0, le=MAX_FORCE_LIMIT_N,
-        description="axial force above which the probe counts as in contact, N; at most 50 N, "
-                    "the highest force limit a profile may set.")
 
 
 def shifted(T: FloatArray, distance_m: float) -> FloatArray:

@@ -11,33 +11,19 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, ArmState, Capability
 from autobiopsy.errors import ControlError
 from autobiopsy.model import MotionResult, Pose
-from autobiopsy.plugins.control.motion import KinematicController, MotionConfig, shifted
+from autobiopsy.plugins.control.config import PositionConfig
+from autobiopsy.plugins.control.motion import KinematicController, shifted
 from autobiopsy.plugins.control.safety import ForceWatchdog
 from autobiopsy.plugins.control.trajectory import JointSegment
 
 FloatArray = NDArray[np.float64]
 
 __all__ = ["PositionConfig", "PositionController"]
-
-
-class PositionConfig(MotionConfig):
-    """Parameters of the ``position`` controller (see :class:`MotionConfig` for the shared
-    speeds and tolerances).
-
-    Attributes:
-        contact_depth_m: press-in beyond a contact target along the probe axis, metres
-            (≈ desired force / tissue stiffness: 5 N at 1.2 N/mm is about 4 mm).
-        settle_joint_tolerance_rad: joint error below which the arm counts as settled.
-    """
-
-    contact_depth_m: float = Field(default=0.004, ge=0, le=0.03)
-    settle_joint_tolerance_rad: float = Field(default=2e-4, gt=0)
 
 
 class PositionController(KinematicController):

@@ -48,64 +48,16 @@ lesion yields one detection per frame.
 from __future__ import annotations
 
 import numpy as np
-from pydantic import Field
 
 from autobiopsy.plugins.detection.circle_pipeline import (
     Candidate,
     CircleDetector,
-    HoughConfig,
     Prepared,
     fine_image,
     make_candidate,
 )
+from autobiopsy.plugins.detection.config import ChtCirConfig
 from autobiopsy.plugins.detection.refine import refine_circle
-
-
-class ChtCirConfig(HoughConfig):
-    """Parameters of ``cht-cir``: the Hough step's (see :class:`HoughConfig`) plus the CIR test.
-
-    Attributes:
-        min_contrast_db: margin of the CIR inequalities on the whole rings, dB: each ring
-            ``[r, r + δ)``, ``[r + δ, r + 2δ)`` must be at least this much below (hyperechoic)
-            or above (hypoechoic) the disc inside it.
-        min_valid_fraction: share of the disc and of the rings that must lie inside the imaged
-            sector.
-        inner_fraction: radius of the inner disc of the centre test, as a share of r (0: no
-            centre test).
-        centre_tolerance_db: how much darker than the ring ``[inner_fraction·r, r)`` the inner
-            disc may be, dB.
-        sectors: angular sectors of the all-around test (1: whole rings only).
-        min_sector_fraction: share of the sectors that must show the drop.
-        sector_contrast_db: margin of the per-sector inequalities, dB.
-        require_axial: the sectors along the beam axis (±y ± 45°) must pass.
-        prescreen_fraction: share of ``min_contrast_db`` a Hough circle needs on the whole
-            rings to be refined and tested at all.
-        refine: re-fit candidates to the lesion edge before the test (:mod:`.refine`).
-        refine_directions: edge directions sampled by the refinement.
-        fine_refine: refit the accepted circles locally on the lightly denoised image
-            (``fine_sigma_mm``). The wide Hough blur, which keeps the first refinement robust
-            in speckle, smears the lower edge of attenuating lesions and biases their circle
-            up; this pass puts it back.
-        max_refined: at most this many pre-screened candidates (largest whole-ring margin
-            first) are refined and tested per frame: bounds the work on frames full of
-            circle-like structures.
-        suppress_overlaps: drop a passing circle whose centre lies inside a stronger one.
-    """
-
-    min_contrast_db: float = Field(default=2.5, ge=0.0)
-    min_valid_fraction: float = Field(default=0.7, ge=0.0, le=1.0)
-    inner_fraction: float = Field(default=0.5, ge=0.0, lt=1.0)
-    centre_tolerance_db: float = Field(default=1.0, ge=0.0)
-    sectors: int = Field(default=8, ge=1, le=64)
-    min_sector_fraction: float = Field(default=0.625, ge=0.0, le=1.0)
-    sector_contrast_db: float = Field(default=1.5, ge=0.0)
-    require_axial: bool = True
-    prescreen_fraction: float = Field(default=0.75, ge=0.0, le=1.0)
-    refine: bool = True
-    refine_directions: int = Field(default=12, ge=6, le=64)
-    fine_refine: bool = True
-    max_refined: int = Field(default=3, ge=1, le=64)
-    suppress_overlaps: bool = True
 
 
 def cir_margins(prep: Prepared, c: Candidate, delta: float) -> tuple[float, float]:

@@ -33,121 +33,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field, model_validator
 
 from autobiopsy.errors import DetectionFailed
-from autobiopsy.model import Config, Detection, UltrasoundFrame
+from autobiopsy.model import Detection, UltrasoundFrame
+from autobiopsy.plugins.detection.config import HoughConfig
 from autobiopsy.plugins.detection.rings import RadialProfile, radial_profile
 from autobiopsy.plugins.detection.scale import MIN_SPECKLE_DB, PixelScale, speckle_size_px
 from autobiopsy.stages import LesionDetector
 
 SCORE_HALF_DB = 3.0
 """Lesion contrast (dB) at which a detection's score is 0.5 (score = c / (c + 3 dB))."""
-
-
-class HoughConfig(Config):
-    """Parameters of the Hough step (shared by ``hough`` and ``cht-cir``).
-
-    Attributes:
-        polarity: ``hyperechoic`` finds lesions brighter than their surroundings (the paper's
-            targets); ``hypoechoic`` finds darker ones (intensity rising outward).
-        work_spacing_mm: pixel size of the working resolution, mm: the frame is
-            area-downsampled by ``round(work_spacing_mm / spacing)`` (1 to 4) before the Hough
-            step (speckle averaging, and a cheaper Hough).
-        downsample: the downsampling factor itself (None: from ``work_spacing_mm``).
-        blur_speckles: Gaussian denoising σ as a multiple of the speckle size measured in the
-            frame (:func:`.scale.speckle_size_px`), clamped to ``blur_sigma_range_mm``. None:
-            ``blur_sigma_mm``.
-        blur_sigma_mm: denoising σ, mm, when ``blur_speckles`` is None or the speckle cannot
-            be measured.
-        blur_sigma_range_mm: (min, max) of the speckle-derived σ, mm.
-        blur_sigma_px: denoising σ override, frame pixels (0: no blur; None: as above).
-        method: ``gradient`` (cv2.HOUGH_GRADIENT) or ``gradient_alt`` (cv2.HOUGH_GRADIENT_ALT).
-        dp: inverse accumulator resolution (1: accumulator at the working resolution).
-        min_dist_mm: minimum distance between circle centres, mm (``min_dist_px``: frame
-            pixels, overrides).
-        param1: Canny upper threshold on the denoised signal, grey levels.
-        param2: accumulator threshold (votes) for ``gradient``; circle perfectness in (0, 1]
-            for ``gradient_alt``.
-        min_radius_mm, max_radius_mm: radius range searched, mm (5–20 mm lesions have radii
-            2.5–10 mm). ``min_radius_px``, ``max_radius_px``: the same in frame pixels,
-            overriding the millimetres when set.
-        max_candidates: at most this many Hough circles (strongest first) are examined.
-        max_edge_fraction: bound on the Hough step's work (``gradient`` method): when more
-            than this share of the Hough image's pixels are Canny edges at ``param1`` (frames
-            full of texture or circle-like structures), ``param2`` is scaled up by the excess
-            ratio (1: never).
-        hough_factor: extra area-downsampling of the denoised signal for the Hough step
-            alone (the profiles and refinement stay at the working resolution).
-        delta_mm: ring step δ, mm: the CIR rings and the surround ring ``[r + δ, r + 2δ)``
-            used for the score and the adaptive I0 (``delta_px``: frame pixels, overrides).
-        dynamic_range_db: dB spanned by grey levels 0–255 (log compression), to express
-            contrasts in dB.
-        i0: threshold I0 on the denoised image, grey levels: a target pixel must be brighter
-            (hyperechoic) or darker (hypoechoic) than this. None: adaptive,
-            ``ring + i0_fraction·(circle − ring)`` from the denoised means of the circle and of
-            its surround ring.
-        i0_fraction: position of the adaptive I0 between the surround level (0) and the
-            circle's level (1). The default −1 keeps the whole disc except pixels darker than
-            the surround by more than the lesion's contrast: attenuating targets are darker
-            in their lower half, and a threshold between the two levels (0.5) would keep their
-            top only and lift the 3-D centroid by 1–2 mm.
-        fine_sigma_mm: Gaussian σ (mm) of the light denoising of the image the I0 threshold is
-            applied to (and, in ``cht-cir``, of the final circle refinement);
-            ``fine_sigma_px``: frame pixels, overrides.
-        pixel_stride: keep every ``pixel_stride``-th target pixel along x and y (1: all).
-        profile_domain: what the radial profiles average: the denoised signal (``smoothed``),
-            unblurred grey levels (``db``) or unblurred echo power (``power``).
-    """
-
-    polarity: Literal["hyperechoic", "hypoechoic"] = "hyperechoic"
-    work_spacing_mm: float = Field(default=0.4, gt=0.0, le=2.0)
-    downsample: int | None = Field(default=None, ge=1, le=4)
-    blur_speckles: float | None = Field(default=1.6, gt=0.0, le=10.0)
-    blur_sigma_mm: float = Field(default=2.0, ge=0.0, le=20.0)
-    blur_sigma_range_mm: tuple[float, float] = (1.6, 4.0)
-    blur_sigma_px: float | None = Field(default=None, ge=0.0, le=200.0)
-    method: Literal["gradient", "gradient_alt"] = "gradient"
-    dp: float = Field(default=1.0, ge=1.0, le=4.0)
-    min_dist_mm: float = Field(default=4.0, gt=0.0, le=100.0)
-    min_dist_px: float | None = Field(default=None, gt=0.0)
-    param1: float = Field(default=25.0, gt=0.0)
-    param2: float = Field(default=10.0, gt=0.0)
-    min_radius_mm: float = Field(default=2.0, gt=0.0, le=100.0)
-    max_radius_mm: float = Field(default=12.0, gt=0.0, le=100.0)
-    min_radius_px: float | None = Field(default=None, ge=2.0)
-    max_radius_px: float | None = Field(default=None, gt=0.0)
-    max_candidates: int = Field(default=12, ge=1)
-    max_edge_fraction: float = Field(default=0.03, gt=0.0, le=1.0)
-    hough_factor: int = Field(default=1, ge=1, le=4)
-    delta_mm: float = Field(default=1.6, gt=0.0, le=20.0)
-    delta_px: float | None = Field(default=None, gt=0.0)
-    dynamic_range_db: float = Field(default=50.0, gt=0.0)
-    i0: float | None = Field(default=None, ge=0.0, le=255.0)
-    i0_fraction: float = Field(default=-1.0, ge=-1.0, le=1.0)
-    fine_sigma_mm: float = Field(default=0.6, ge=0.0, le=20.0)
-    fine_sigma_px: float | None = Field(default=None, ge=0.0)
-    pixel_stride: int = Field(default=1, ge=1)
-    profile_domain: Literal["smoothed", "db", "power"] = "smoothed"
-
-    @model_validator(mode="after")
-    def _ranges(self) -> HoughConfig:
-        if self.max_radius_mm <= self.min_radius_mm:
-            raise ValueError("max_radius_mm must exceed min_radius_mm")
-        if (self.min_radius_px is not None and self.max_radius_px is not None
-                and self.max_radius_px <= self.min_radius_px):
-            raise ValueError("max_radius_px must exceed min_radius_px")
-        lo, hi = self.blur_sigma_range_mm
-        if not 0.0 <= lo <= hi:
-            raise ValueError("blur_sigma_range_mm must be (min, max) with 0 <= min <= max")
-        if self.method == "gradient_alt" and self.param2 > 1.0:
-            raise ValueError("param2 is a circle perfectness in (0, 1] for gradient_alt")
-        return self
 
 
 @dataclass

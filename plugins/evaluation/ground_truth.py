@@ -21,14 +21,12 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 from scipy.optimize import linear_sum_assignment
 
 from autobiopsy.devices import TrueLesion, World
 from autobiopsy.errors import EvaluationFailed
 from autobiopsy.model import (
     Atlas,
-    Config,
     Insertion,
     Lesion,
     LesionMatch,
@@ -37,22 +35,11 @@ from autobiopsy.model import (
     TruthSummary,
     UltrasoundFrame,
 )
+from autobiopsy.plugins.evaluation.config import GroundTruthConfig
 from autobiopsy.stages import Evaluator
 
 __all__ = ["GroundTruthConfig", "GroundTruthEvaluator", "liver_centroid_offset", "match_lesions",
            "point_line_distance"]
-
-
-class GroundTruthConfig(Config):
-    """Parameters of the ground-truth evaluator.
-
-    Attributes:
-        max_match_m: the largest distance from an estimated lesion's centroid to a true
-            lesion's centre at which the two may be matched, metres; an estimate farther
-            than this from every true lesion is a false lesion.
-    """
-
-    max_match_m: float = Field(default=0.015, gt=0, le=0.1)
 
 
 def point_line_distance(point: NDArray[np.float64], base: NDArray[np.float64],

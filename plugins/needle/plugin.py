@@ -1,4 +1,8 @@
-"""Registers the needle planners (entry point ``autobiopsy.plugins``)."""
+"""Registers the needle planners (entry point ``autobiopsy.plugins``).
+
+Configs and factories are named by reference (``"module:attr"``): listing or validating
+imports only :mod:`~autobiopsy.plugins.needle.config`.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +13,7 @@ from autobiopsy.components import ComponentSpec
 @hookimpl
 def autobiopsy_components() -> list[ComponentSpec]:
     """The ``ings`` needle planner."""
-    from autobiopsy.plugins.needle.ings import IngsConfig, IngsPlanner
-
-    return [ComponentSpec(kind="needle_planner", name="ings", config=IngsConfig,
-                          factory=IngsPlanner,
+    return [ComponentSpec(kind="needle_planner", name="ings",
+                          config="autobiopsy.plugins.needle.config:IngsConfig",
+                          factory="autobiopsy.plugins.needle.ings:IngsPlanner",
                           summary="INGS: probe over the lesion, guide angle and depth")]

@@ -9,69 +9,26 @@ edges), deprojected through the intrinsics K, ``p_C = z · K⁻¹ (u, v, 1)``, a
 base frame with the capture's ``camera_pose`` (``T_B^C``, stamped by the engine). Without a
 camera pose the landmarks stay in the camera frame C.
 
+A marker cut by the image border is refused (``KeypointsNotFound``): the centroid of a cut
+blob is not the marker's centre.
+
 The default colours are the simulated phantom's (``PhantomConfig.marker_colors``: red left
 chest, green right chest, blue navel); a lab profile sets the colours of its stickers.
 """
 
 from __future__ import annotations
 
-import colorsys
-
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.errors import KeypointsNotFound
-from autobiopsy.model import Config, Keypoints, RGBDCapture
+from autobiopsy.model import Keypoints, RGBDCapture
+from autobiopsy.plugins.registration.config import ColorMarkerConfig, MarkerColor
 from autobiopsy.stages import KeypointDetector
 
 __all__ = ["ColorMarkerConfig", "ColorMarkerDetector", "MarkerColor", "marker_mask"]
-
-
-class MarkerColor(Config):
-    """HSV thresholds of one marker.
-
-    Attributes:
-        rgb: nominal marker colour (0–255 each); its hue is the centre of the hue window.
-        hue_tolerance_deg: accepted hue distance from the nominal hue, degrees (hue wraps).
-        min_saturation: smallest accepted saturation, 0–1 (skin is about 0.3).
-        min_value: smallest accepted value (brightness), 0–1.
-    """
-
-    rgb: tuple[int, int, int]
-    hue_tolerance_deg: float = Field(default=18.0, gt=0.0, le=180.0)
-    min_saturation: float = Field(default=0.5, ge=0.0, le=1.0)
-    min_value: float = Field(default=0.2, ge=0.0, le=1.0)
-
-    @property
-    def hue_deg(self) -> float:
-        """Hue of ``rgb`` in degrees [0, 360)."""
-        r, g, b = (c / 255.0 for c in self.rgb)
-        return 360.0 * colorsys.rgb_to_hsv(r, g, b)[0]
-
-
-def _default_markers() -> dict[str, MarkerColor]:
-    return {"left_chest": MarkerColor(rgb=(220, 30, 30)),
-            "right_chest": MarkerColor(rgb=(30, 190, 50)),
-            "navel": MarkerColor(rgb=(30, 70, 230))}
-
-
-class ColorMarkerConfig(Config):
-    """Parameters of ``color-markers``.
-
-    Attributes:
-        markers: landmark name → its colour thresholds (all must be found).
-        min_area_px: smallest accepted blob, pixels.
-        open_px: radius of the morphological opening that removes speckles (0: none).
-        min_depth_pixels: fewest blob pixels with valid depth for the median.
-    """
-
-    markers: dict[str, MarkerColor] = Field(default_factory=_default_markers)
-    min_area_px: int = Field(default=15, ge=1)
-    open_px: int = Field(default=1, ge=0, le=10)
-    min_depth_pixels: int = Field(default=3, ge=1)
 
 
 def marker_mask(hsv: np.ndarray, color: MarkerColor) -> NDArray[np.bool_]:
@@ -122,6 +79,14 @@ class ColorMarkerDetector(KeypointDetector):
         for name, color in cfg.markers.items():
             blob, share = self._blob(marker_mask(hsv, color), name)
             vs, us = np.nonzero(blob)
+            h, w = blob.shape
+            if vs.min() == 0 or us.min() == 0 or vs.max() == h - 1 or us.max() == w - 1:
+                # A cut marker's centroid lies off its centre (6.5 mm seen for a half-cut
+                # navel disc), which no later check notices: refuse it.
+                raise KeypointsNotFound(
+                    f"marker {name!r} is cut by the image border near pixel ({us.mean():.0f}, "
+                    f"{vs.mean():.0f}): the camera view (workflow.camera_view) must hold every "
+                    "marker whole")
             z_all = capture.depth[vs, us]
             z_ok = z_all[z_all > 0]
             if len(z_ok) < cfg.min_depth_pixels:
