@@ -27,10 +27,10 @@ stages:
     - {plugin: us-needle}
 workflow:
   organ: liver
-  camera_view:               # straight above the markers, ~0.36 m from the skin
-    position_m: [0.66, 0.10, 0.55]
-    look_at_m: [0.66, 0.10, 0.0]
-    right_m: [1.0, 0.0, 0.0]
+  camera_view:               # straight above the markers, ~0.36 m from the skin, the image's
+    position_m: [0.66, 0.08, 0.55]   # long side along the body: every marker whole with ~45 mm
+    look_at_m: [0.66, 0.08, 0.0]     # to spare (the view at y 0.10 with the long side across
+    right_m: [0.0, 1.0, 0.0]         # cut the navel disc: 6.5 mm landmark bias, issue 11)
   save_frames: detections
   volume_voxel_mm: 1.0
 safety:

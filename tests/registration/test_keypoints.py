@@ -115,3 +115,20 @@ def test_skin_alone_matches_no_marker() -> None:
 
 def test_color_markers_conformance() -> None:
     check_component("keypoints", "color-markers")
+
+
+def _on_plane_at_pixel(u: float, v: float) -> np.ndarray:
+    """The point of the plane z = 0 (B) that pixel (u, v) sees."""
+    ray = CAMERA.rotation @ np.array([(u - 320.0) / 615.0, (v - 240.0) / 615.0, 1.0])
+    o = CAMERA.translation
+    return np.asarray(o - o[2] / ray[2] * ray)
+
+
+def test_a_marker_cut_by_the_image_border_is_refused() -> None:
+    # Issue 11: a navel disc half out of the image gave its blob's centroid 6.5 mm off the
+    # marker's centre, which the registration's checks let through (2 % scale error).
+    cut = dict(MARKERS_B, navel=_on_plane_at_pixel(320.0, 479.5))
+    with pytest.raises(KeypointsNotFound, match="'navel' is cut by the image border"):
+        _detector().detect(_render(cut))
+    inside = dict(MARKERS_B, navel=_on_plane_at_pixel(320.0, 440.0))
+    assert "navel" in _detector().detect(_render(inside)).positions

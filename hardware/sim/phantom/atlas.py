@@ -1,7 +1,8 @@
 """The generic CT atlas that comes with the simulated patient, and the true liver.
 
 The atlas is the mannequin's smooth body (no seeded bumps) with its height and width scaled by
-:class:`~autobiopsy.hardware.sim.phantom.config.AtlasConfig`, mapped into the atlas frame A by
+:class:`~autobiopsy.hardware.sim.phantom.config.AtlasConfig` (or, with ``own_shape``, the
+mannequin's own body: a CT of this very phantom), mapped into the atlas frame A by
 the similarity ``p_A = s·R·p_M + t``; it carries the skin, the liver (+ spleen) and the landmark
 positions. Lengths in metres.
 """
@@ -44,12 +45,23 @@ def atlas_similarity(config: AtlasConfig) -> FloatArray:
     return S
 
 
-def build_atlas(config: PhantomConfig, smooth_body: Body) -> Atlas:
-    """The generic CT atlas (frame A) of ``config``: skin, liver (the mannequin's, see
-    :func:`liver_mesh_m`, on ``smooth_body``), spleen if asked, landmark positions."""
+def build_atlas(config: PhantomConfig, smooth_body: Body, own_body: Body | None = None) -> Atlas:
+    """The CT atlas (frame A) of ``config``: skin, liver (the mannequin's, see
+    :func:`liver_mesh_m`, on ``smooth_body``), spleen if asked, landmark positions. The skin
+    and landmarks are on the generic body, or on ``own_body`` (the mannequin's, bumps and all)
+    when ``config.atlas.own_shape`` is set.
+
+    Raises:
+        ValueError: ``own_shape`` is set and ``own_body`` is not given.
+    """
     ac = config.atlas
-    generic = make_body(config, seed=0, bumps=False, height_factor=ac.height_factor,
-                        width_factor=ac.width_factor)
+    if ac.own_shape:
+        if own_body is None:
+            raise ValueError("atlas.own_shape needs the mannequin's own body")
+        generic = own_body
+    else:
+        generic = make_body(config, seed=0, bumps=False, height_factor=ac.height_factor,
+                            width_factor=ac.width_factor)
     S = atlas_similarity(ac)
     sv, st = grid_mesh(generic, ac.resolution_m, skin_only=True)
     lv, lt, _ = liver_mesh_m(config, smooth_body)

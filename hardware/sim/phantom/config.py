@@ -47,6 +47,11 @@ class AtlasConfig(_Config):
         width_factor: atlas body width relative to the mannequin (shape difference).
         resolution_m: grid spacing of the atlas skin mesh.
         spleen: include a spleen surface besides the liver.
+        own_shape: the atlas is a CT of this very phantom: its body is the mannequin's own
+            (the seeded bumps kept, ``height_factor`` and ``width_factor`` ignored), so only
+            the similarity (scale, rotation, offset) separates it from the patient. It
+            measures what registration gets right when the shape difference is taken away
+            (docs/results.md, "Liver centroid error"); False (default): the generic atlas.
     """
 
     translation_m: tuple[float, float, float] = (0.03, -0.025, 0.04)
@@ -56,6 +61,7 @@ class AtlasConfig(_Config):
     width_factor: float = Field(default=1.03, gt=0.5, lt=1.5)
     resolution_m: float = Field(default=0.006, gt=0.001, le=0.02)
     spleen: bool = True
+    own_shape: bool = False
 
 
 class PhantomConfig(_Config):

@@ -176,8 +176,9 @@ class Phantom:
 
     @cached_property
     def _atlas(self) -> Atlas:
-        return build_atlas(self.config, self._generic)
+        return build_atlas(self.config, self._generic, own_body=self._body)
 
     def atlas(self) -> Atlas:
-        """The generic CT atlas (frame A): skin, liver (+ spleen), landmark positions."""
+        """The CT atlas (frame A): skin, liver (+ spleen), landmark positions; generic, or of
+        the phantom's own shape with ``atlas.own_shape``."""
         return self._atlas
