@@ -1,5 +1,9 @@
 """Registers ``world: emulated-lab`` and ``arm: pybullet-kst`` (entry point
-``autobiopsy.plugins``)."""
+``autobiopsy.plugins``).
+
+Configs and factories are named by reference (``"module:attr"``): listing or validating
+imports only :mod:`~autobiopsy.hardware.emulated_lab.config`, never PyBullet or pinocchio.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +14,10 @@ from autobiopsy.components import ComponentSpec
 from autobiopsy.context import BuildContext
 
 if TYPE_CHECKING:
-    from autobiopsy.hardware.emulated_lab.world import EmulatedLabConfig, EmulatedLabWorld
+    from autobiopsy.hardware.emulated_lab.config import EmulatedLabConfig
+    from autobiopsy.hardware.emulated_lab.world import EmulatedLabWorld
+
+_PKG = "autobiopsy.hardware.emulated_lab"
 
 
 def make_world(config: EmulatedLabConfig, context: BuildContext) -> EmulatedLabWorld:
@@ -23,16 +30,14 @@ def make_world(config: EmulatedLabConfig, context: BuildContext) -> EmulatedLabW
 
 @hookimpl
 def autobiopsy_components() -> list[ComponentSpec]:
-    """This package's components (imported here, so that discovery stays light)."""
-    from autobiopsy.hardware.emulated_lab.twin import KstTwinConfig, make_arm
-    from autobiopsy.hardware.emulated_lab.world import EmulatedLabConfig
-
+    """This package's components."""
     return [
-        ComponentSpec(kind="world", name="emulated-lab", config=EmulatedLabConfig,
-                      factory=make_world,
+        ComponentSpec(kind="world", name="emulated-lab",
+                      config=f"{_PKG}.config:EmulatedLabConfig", factory=make_world,
                       summary="the PyBullet rig behind a KST emulator (loopback) and a "
                               "Dynamixel bus emulator (pty), for the real adapters"),
-        ComponentSpec(kind="arm", name="pybullet-kst", config=KstTwinConfig, factory=make_arm,
+        ComponentSpec(kind="arm", name="pybullet-kst", config=f"{_PKG}.config:KstTwinConfig",
+                      factory=f"{_PKG}.twin:make_arm",
                       summary="simulated iiwa 7 in the KST's modes and periods (direct "
                               "servo step law, native impedance), no wire"),
     ]

@@ -21,16 +21,16 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, ArmState, Capability, ImpedanceSettings, RobotDescription
 from autobiopsy.errors import ControlError, DeviceFault, JointLimitExceeded
+from autobiopsy.hardware.emulated_lab.config import KstTwinConfig
 from autobiopsy.hardware.emulated_lab.lab import DIRECT_SERVO, IDLE, IMPEDANCE, EmulatedLab
 from autobiopsy.hardware.emulated_lab.native_impedance import SUNRISE_DAMPING_RATIO
 from autobiopsy.hardware.kst.modes import KstPeriods
 from autobiopsy.hardware.sim.world import SimWorld, world_from_context
-from autobiopsy.model import Config, Pose
+from autobiopsy.model import Pose
 from autobiopsy.tool import ToolModel
 
 FloatArray = NDArray[np.float64]
@@ -38,18 +38,6 @@ FloatArray = NDArray[np.float64]
 __all__ = ["KstTwinArm", "KstTwinConfig", "make_arm"]
 
 GRAVITY = 9.81
-
-
-class KstTwinConfig(Config):
-    """Parameters of ``arm: pybullet-kst``.
-
-    Attributes:
-        servo_period_s: period of one direct-servo set-point, s (KST arm default 5 ms).
-        impedance_period_s: period of one impedance set-point, s (the server's 30 ms).
-    """
-
-    servo_period_s: float = Field(default=0.005, ge=0.001, le=0.1)
-    impedance_period_s: float = Field(default=0.030, ge=0.001, le=0.2)
 
 
 class KstTwinArm(KstPeriods, Arm):

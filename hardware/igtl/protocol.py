@@ -25,6 +25,7 @@ import numpy as np
 import pyigtl
 
 from autobiopsy.errors import DeviceDisconnected, DeviceTimeout, ProtocolError
+from autobiopsy.hardware.igtl.config import MAX_BODY_BYTES
 
 __all__ = [
     "HEADER_SIZE",
@@ -43,7 +44,6 @@ __all__ = [
 HEADER_SIZE = 58
 IMAGE_HEADER_SIZE = 72
 EXTENDED_HEADER_SIZE = 12
-MAX_BODY_BYTES = 64 * 1024 * 1024  # a 4096 × 4096 RGBA frame; PLUS B-mode frames are < 1 MB
 _HEADER = struct.Struct(">H12s20sIIQQ")
 _IMAGE_HEADER = struct.Struct(">HBBBBHHH12fHHHHHH")
 _EXTENDED = struct.Struct(">HHII")

@@ -39,11 +39,10 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import (
@@ -54,12 +53,13 @@ from autobiopsy.devices import (
     RobotDescription,
 )
 from autobiopsy.errors import ControlError, DeviceDisconnected, DeviceError
-from autobiopsy.hardware.kst.client import DEFAULT_PORT, KstClient, KstServoEnded
+from autobiopsy.hardware.kst.client import KstClient, KstServoEnded
+from autobiopsy.hardware.kst.config import KstArmConfig
 from autobiopsy.hardware.kst.frames import kst_from_matrix
 from autobiopsy.hardware.kst.modes import KstPeriods
 from autobiopsy.hardware.sim import robot_urdf
 from autobiopsy.kinematics import RobotModel
-from autobiopsy.model import Config, Pose
+from autobiopsy.model import Pose
 from autobiopsy.tool import ToolModel
 
 FloatArray = NDArray[np.float64]
@@ -68,34 +68,6 @@ __all__ = ["KstArm", "KstArmConfig", "Pacer", "make_arm"]
 
 GRAVITY = 9.81
 SUNRISE_DAMPING_RATIO = 0.7  # the server never sets the damping: Sunrise's default
-
-
-class KstArmConfig(Config):
-    """Parameters of ``arm: kst-iiwa``.
-
-    Attributes:
-        host, port: the KST server (lab default 172.31.1.147:30001).
-        timeout_s: read timeout of every command, seconds (the MATLAB client uses 3 s).
-        connect_timeout_s: TCP connect timeout, seconds.
-        servo_period_s: period of one joint-position (direct servo) set-point, seconds.
-        impedance_period_s: period of one impedance set-point, seconds (the server's
-            impedance loop takes a set-point every ~30 ms; faster ones are overwritten).
-        impedance_end_timeout_s: how long the second ``done`` of an impedance stop may take.
-        pace: block each servo call until its period ends (off only against an emulator on
-            a virtual clock).
-        feedback: ``force_and_joints`` (force and joints every period) or ``joints``
-            (``jpJP_`` only; the arm then declares no force sensing).
-    """
-
-    host: str = "172.31.1.147"
-    port: int = Field(default=DEFAULT_PORT, ge=1, le=65535)
-    timeout_s: float = Field(default=1.0, gt=0, le=30)
-    connect_timeout_s: float = Field(default=5.0, gt=0, le=60)
-    servo_period_s: float = Field(default=0.005, ge=0.001, le=0.1)
-    impedance_period_s: float = Field(default=0.030, ge=0.001, le=0.2)
-    impedance_end_timeout_s: float = Field(default=2.0, gt=0, le=30)
-    pace: bool = True
-    feedback: Literal["force_and_joints", "joints"] = "force_and_joints"
 
 
 class Pacer:

@@ -1,4 +1,8 @@
-"""Registers ``arm: kst-iiwa`` with autobiopsy (entry point ``autobiopsy.plugins``)."""
+"""Registers ``arm: kst-iiwa`` with autobiopsy (entry point ``autobiopsy.plugins``).
+
+Config and factory are named by reference (``"module:attr"``): listing or validating
+imports only :mod:`~autobiopsy.hardware.kst.config`, never pinocchio.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +12,11 @@ from autobiopsy.components import ComponentSpec
 
 @hookimpl
 def autobiopsy_components() -> list[ComponentSpec]:
-    """This package's components (imported here, so that discovery stays light)."""
-    from autobiopsy.hardware.kst.arm import KstArmConfig, make_arm
-
+    """This package's components."""
     return [
-        ComponentSpec(kind="arm", name="kst-iiwa", config=KstArmConfig, factory=make_arm,
+        ComponentSpec(kind="arm", name="kst-iiwa",
+                      config="autobiopsy.hardware.kst.config:KstArmConfig",
+                      factory="autobiopsy.hardware.kst.arm:make_arm",
                       summary="KUKA iiwa 7 R800 over the KST 1.7 server (direct servo, "
                               "native impedance, force)"),
     ]

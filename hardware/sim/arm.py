@@ -33,38 +33,19 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Arm, ArmState, Capability, RobotDescription
 from autobiopsy.errors import DeviceFault, JointLimitExceeded, WorkspaceViolation
 from autobiopsy.hardware.sim.bullet import pybullet as p
+from autobiopsy.hardware.sim.config import SimArmConfig
 from autobiopsy.hardware.sim.world import SimWorld, world_from_context
-from autobiopsy.model import Config, Pose
+from autobiopsy.model import Pose
 from autobiopsy.tool import ToolModel
 
 __all__ = ["SimArm", "SimArmConfig"]
 
 FloatArray = NDArray[np.float64]
-
-
-class SimArmConfig(Config):
-    """Parameters of the simulated arm.
-
-    Attributes:
-        workspace_lower_m, workspace_upper_m: box (base frame) the flange and the probe must
-            stay in.
-        velocity_limit_scale: joint speeds above this share of the iiwa 7 limits stop the arm.
-        limit_tolerance_rad: reached positions may overshoot a joint limit by this much.
-        gravity_compensation: add PyBullet's g(q) to torque commands (default False: the
-            controller compensates gravity itself).
-    """
-
-    workspace_lower_m: tuple[float, float, float] = (-0.9, -0.9, 0.05)
-    workspace_upper_m: tuple[float, float, float] = (0.95, 0.9, 1.4)
-    velocity_limit_scale: float = Field(default=1.0, gt=0, le=2)
-    limit_tolerance_rad: float = Field(default=0.005, ge=0)
-    gravity_compensation: bool = False
 
 
 @dataclass(slots=True)

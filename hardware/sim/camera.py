@@ -20,53 +20,15 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import Field, model_validator
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Capability, DepthCamera
 from autobiopsy.errors import DeviceError
+from autobiopsy.hardware.sim.config import SimCameraConfig
 from autobiopsy.hardware.sim.world import world_from_context
-from autobiopsy.model import Config, PointCloud, RGBDCapture
+from autobiopsy.model import PointCloud, RGBDCapture
 
 __all__ = ["SimCameraConfig", "SimDepthCamera", "gl_projection", "gl_view", "intrinsics_matrix"]
-
-
-class SimCameraConfig(Config):
-    """Parameters of the simulated depth camera (D435i colour-aligned stream defaults).
-
-    Attributes:
-        width, height: image size in pixels.
-        fx, fy: focal lengths in pixels; cx, cy: principal point in pixels (pixel centres at
-            integer coordinates).
-        near_m, far_m: render clipping planes, metres.
-        min_depth_m, max_depth_m: working range of the depth sensor; outside it depth is 0.
-        light_direction: direction towards the light, base frame (for shading).
-        ambient, diffuse, specular: TinyRenderer light coefficients.
-    """
-
-    width: int = Field(default=640, ge=16, le=1920)
-    height: int = Field(default=480, ge=16, le=1080)
-    fx: float = Field(default=615.0, gt=0)
-    fy: float = Field(default=615.0, gt=0)
-    cx: float = 320.0
-    cy: float = 240.0
-    near_m: float = Field(default=0.05, gt=0)
-    far_m: float = Field(default=3.0, gt=0)
-    min_depth_m: float = Field(default=0.28, ge=0)
-    max_depth_m: float = Field(default=3.0, gt=0)
-    light_direction: tuple[float, float, float] = (0.3, -0.2, 1.0)
-    ambient: float = Field(default=0.75, ge=0, le=1)
-    diffuse: float = Field(default=0.3, ge=0, le=1)
-    specular: float = Field(default=0.0, ge=0, le=1)
-
-    @model_validator(mode="after")
-    def _ranges(self) -> SimCameraConfig:
-        if self.far_m <= self.near_m:
-            raise ValueError(f"far_m ({self.far_m}) must exceed near_m ({self.near_m})")
-        if self.max_depth_m <= self.min_depth_m:
-            raise ValueError(f"max_depth_m ({self.max_depth_m}) must exceed min_depth_m "
-                             f"({self.min_depth_m})")
-        return self
 
 
 def intrinsics_matrix(cfg: SimCameraConfig) -> np.ndarray:

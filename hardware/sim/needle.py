@@ -18,29 +18,13 @@ from __future__ import annotations
 
 import math
 
-from pydantic import Field
-
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Capability, NeedleDriver, NeedleState, NeedleWait
 from autobiopsy.errors import DeviceFault, NeedleError
+from autobiopsy.hardware.sim.config import SimNeedleConfig
 from autobiopsy.hardware.sim.world import SimWorld, world_from_context
-from autobiopsy.model import Config
 
 __all__ = ["SimNeedleConfig", "SimNeedleDriver", "make_needle_driver"]
-
-
-class SimNeedleConfig(Config):
-    """Parameters of the simulated guide.
-
-    Attributes:
-        angle_speed_rad_s: guide rotation speed.
-        insertion_speed_m_s: needle insertion/retraction speed.
-        update_period_s: simulated time between needle pose updates during a move.
-    """
-
-    angle_speed_rad_s: float = Field(default=1.0, gt=0, le=20)
-    insertion_speed_m_s: float = Field(default=0.01, gt=0, le=0.2)
-    update_period_s: float = Field(default=0.01, gt=0, le=0.5)
 
 
 class SimNeedleDriver(NeedleDriver):

@@ -1,4 +1,8 @@
-"""Registers this package's components with autobiopsy (entry point ``autobiopsy.plugins``)."""
+"""Registers this package's components with autobiopsy (entry point ``autobiopsy.plugins``).
+
+Configs and factories are named by reference (``"module:attr"``): listing or validating
+imports only :mod:`~autobiopsy.hardware.sim.config`, never PyBullet or OpenCV.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +13,10 @@ from autobiopsy.components import ComponentSpec
 from autobiopsy.context import BuildContext
 
 if TYPE_CHECKING:
-    from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
+    from autobiopsy.hardware.sim.config import WorldConfig
+    from autobiopsy.hardware.sim.world import SimWorld
+
+_PKG = "autobiopsy.hardware.sim"
 
 
 def make_world(config: WorldConfig, context: BuildContext) -> SimWorld:
@@ -21,25 +28,23 @@ def make_world(config: WorldConfig, context: BuildContext) -> SimWorld:
 
 @hookimpl
 def autobiopsy_components() -> list[ComponentSpec]:
-    """This package's components (imported here, so that discovery stays light)."""
-    from autobiopsy.hardware.sim.arm import SimArmConfig, make_arm
-    from autobiopsy.hardware.sim.camera import SimCameraConfig, make_camera
-    from autobiopsy.hardware.sim.needle import SimNeedleConfig, make_needle_driver
-    from autobiopsy.hardware.sim.ultrasound import SimUltrasoundConfig, make_ultrasound
-    from autobiopsy.hardware.sim.world import WorldConfig
-
+    """This package's components."""
     return [
-        ComponentSpec(kind="world", name="pybullet", config=WorldConfig, factory=make_world,
+        ComponentSpec(kind="world", name="pybullet", config=f"{_PKG}.config:WorldConfig",
+                      factory=make_world,
                       summary="PyBullet rig: iiwa 7 + tool, mannequin phantom, tissue contact"),
-        ComponentSpec(kind="arm", name="pybullet", config=SimArmConfig, factory=make_arm,
+        ComponentSpec(kind="arm", name="pybullet", config=f"{_PKG}.config:SimArmConfig",
+                      factory=f"{_PKG}.arm:make_arm",
                       summary="simulated iiwa 7: joint position/torque control at 1 kHz"),
-        ComponentSpec(kind="needle_driver", name="pybullet", config=SimNeedleConfig,
-                      factory=make_needle_driver,
+        ComponentSpec(kind="needle_driver", name="pybullet",
+                      config=f"{_PKG}.config:SimNeedleConfig",
+                      factory=f"{_PKG}.needle:make_needle_driver",
                       summary="simulated 2-DOF needle guide (tilt, angle error, deflection)"),
-        ComponentSpec(kind="camera", name="pybullet", config=SimCameraConfig,
-                      factory=make_camera,
+        ComponentSpec(kind="camera", name="pybullet", config=f"{_PKG}.config:SimCameraConfig",
+                      factory=f"{_PKG}.camera:make_camera",
                       summary="simulated RGB-D camera (D435i-like, PyBullet TinyRenderer)"),
-        ComponentSpec(kind="ultrasound", name="pybullet", config=SimUltrasoundConfig,
-                      factory=make_ultrasound,
+        ComponentSpec(kind="ultrasound", name="pybullet",
+                      config=f"{_PKG}.config:SimUltrasoundConfig",
+                      factory=f"{_PKG}.ultrasound:make_ultrasound",
                       summary="simulated convex-probe B-mode (C5-2-like) of the phantom"),
     ]

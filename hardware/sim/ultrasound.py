@@ -22,31 +22,16 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import Field
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import Capability, UltrasoundSource
 from autobiopsy.errors import DeviceError
-from autobiopsy.hardware.sim.ultrasound_model import BModeSettings, BModeSimulator
+from autobiopsy.hardware.sim.config import SimUltrasoundConfig
+from autobiopsy.hardware.sim.ultrasound_model import BModeSimulator
 from autobiopsy.hardware.sim.world import world_from_context
-from autobiopsy.model import Config, UltrasoundFrame
+from autobiopsy.model import UltrasoundFrame
 
 __all__ = ["SimUltrasound", "SimUltrasoundConfig", "make_ultrasound"]
-
-
-class SimUltrasoundConfig(Config):
-    """Parameters of the simulated scanner.
-
-    Attributes:
-        shape_px: image (height, width) in pixels (paper: 512 × 512).
-        spacing_mm: pixel size (Sx lateral, Sy axial), millimetres (Telemed SDK: 0.2, 0.2).
-        imaging: image formation parameters (frequency, PSF, TGC, dynamic range, target
-            echogenicity override, ...); the error terms come from the world's error model.
-    """
-
-    shape_px: tuple[int, int] = (512, 512)
-    spacing_mm: tuple[float, float] = (0.2, 0.2)
-    imaging: BModeSettings = Field(default_factory=BModeSettings)
 
 
 class SimUltrasound(UltrasoundSource):

@@ -41,12 +41,11 @@ from typing import Protocol
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ConfigDict, Field, model_validator
 
 from autobiopsy.devices import NeedleTruth
 from autobiopsy.errors import ConfigError
+from autobiopsy.hardware.sim.config import BModeSettings
 from autobiopsy.hardware.sim.error_model import UltrasoundNoise
-from autobiopsy.model import Config
 from autobiopsy.tool import ProbeGeometry
 
 __all__ = [
@@ -103,96 +102,6 @@ DisplacementFn = Callable[[np.ndarray], np.ndarray]
 """``displacement_fn(points_b (N, 3)) -> (N, 3)`` metres; point p shows tissue at p − u(p)."""
 FootprintFn = Callable[[np.ndarray], np.ndarray]
 """``footprint_fn(lateral_u (K,) metres) -> (K,) bool``: face positions touching the skin."""
-
-
-class BModeSettings(Config):
-    """Imaging parameters of the simulated scanner (not error terms: those are in
-    :class:`~autobiopsy.hardware.sim.error_model.UltrasoundNoise`).
-
-    Attributes:
-        frequency_mhz: centre frequency (C5-2: 2–5 MHz), used for attenuation.
-        n_lines: scan lines across the sector.
-        n_samples: samples per line over the probe's imaging depth.
-        tissue_decimation: (lines, samples) step of the coarser grid on which tissue,
-            attenuation and displacement are sampled (they vary slowly; speckle does not).
-        elevation_samples: tissue sample levels across the slice thickness (partial volume).
-        in_plane_supersampling: two tissue samples per level and coarse node, a quarter cell
-            either side (anti-aliased boundaries; doubles the tissue queries).
-        uniform_block: (lines, samples) of coarse nodes per block of the adaptive tissue
-            sampling: the tissue is first queried at the block corners only, and blocks whose
-            corners all agree (same label, echogenicity and attenuation at every elevation
-            level) and that no target given to ``render`` reaches are filled without further
-            queries. A structure that fits between the corners of a block (≈ 10 mm lateral
-            × 3 mm axial at 10 cm depth by default) is seen only if it is given as a target.
-            (1, 1) or (0, 0): query every node.
-        axial_psf_sd_m: axial PSF standard deviation (resolution 0.4–0.7 mm at 3.5 MHz).
-        lateral_psf_sd_m: lateral PSF standard deviation at ``focus_depth_m``; constant in
-            angle, so it grows with depth like a diverging beam.
-        focus_depth_m: depth at which the lateral PSF has ``lateral_psf_sd_m``.
-        speckle_voxel_m: edge of the scatterer voxels (one complex scatterer per voxel).
-        tgc_db_cm_mhz: attenuation the time-gain compensation undoes (0.3: between the
-            agar block, 0.2, and the mannequin tissue, 0.5).
-        dynamic_range_db: log-compression range mapped to 0–255.
-        tissue_level_db: mean power of unit-echogenicity tissue relative to white, dB.
-        gel_depth_m: on coupled lines, air this close to the face counts as coupling gel
-            (half of it without a contact model; with one, beyond the face's recess).
-        target_echogenicity: if set, replaces the echogenicity of lesion labels (≥ 10):
-            above 1 hyperechoic (foam), below 1 hypoechoic. None: the tissue function's value.
-        needle_echogenicity: amplitude of the needle's echo where the beam meets it at right
-            angles (relative to tissue 1).
-        needle_specular_width_rad: angular width (SD) of the needle's specular lobe: the
-            echo falls off as the beam's angle to the needle's normal grows.
-        needle_diffuse_fraction: share of the perpendicular echo the needle still returns far
-            off the specular direction (surface roughness, reverberation in the shaft).
-        elevation_aperture_m: the array's elevation aperture D (its lens focuses the slice).
-        elevation_focus_m: depth of the elevation (lens) focus F. The slice's elevation
-            beam is Gaussian: FWHM 1.02·λ·F/D at the focus, widening by √2 at
-            ±3.54·λ·(F/D)² (half the depth of field); the needle's echo falls with its
-            elevational offset over that width.
-        needle_radius_m: apparent half-width of the needle echo in the plane.
-        needle_shadow: share of the beam amplitude the needle blocks behind it (acoustic
-            shadow; the needle is thinner than the slice, so less than 1).
-        clutter_cell_m: cell size of the fixed echo-clutter field (bright blobs).
-        clutter_probability: share of cells holding a bright blob.
-    """
-
-    model_config = ConfigDict(frozen=True)
-
-    frequency_mhz: float = Field(default=3.5, gt=0)
-    n_lines: int = Field(default=128, ge=8, le=1024)
-    n_samples: int = Field(default=512, ge=16, le=4096)
-    tissue_decimation: tuple[int, int] = (2, 4)
-    elevation_samples: int = Field(default=2, ge=1, le=9)
-    in_plane_supersampling: bool = True
-    uniform_block: tuple[int, int] = (4, 4)
-    axial_psf_sd_m: float = Field(default=0.00035, gt=0)
-    lateral_psf_sd_m: float = Field(default=0.0010, gt=0)
-    focus_depth_m: float = Field(default=0.050, ge=0)
-    speckle_voxel_m: float = Field(default=0.0002, gt=0)
-    tgc_db_cm_mhz: float = Field(default=0.3, ge=0)
-    dynamic_range_db: float = Field(default=50.0, gt=0)
-    tissue_level_db: float = Field(default=-25.0, le=0)
-    gel_depth_m: float = Field(default=0.003, ge=0)
-    target_echogenicity: float | None = Field(default=None, ge=0)
-    needle_echogenicity: float = Field(default=16.0, ge=0)
-    needle_specular_width_rad: float = Field(default=0.14, gt=0, le=3.2)
-    needle_diffuse_fraction: float = Field(default=0.5, ge=0, le=1)
-    elevation_aperture_m: float = Field(default=0.013, gt=0, le=0.05)
-    elevation_focus_m: float = Field(default=0.065, gt=0, le=0.3)
-    needle_radius_m: float = Field(default=0.0006, gt=0)
-    needle_shadow: float = Field(default=0.5, ge=0, le=1)
-    clutter_cell_m: float = Field(default=0.008, gt=0)
-    clutter_probability: float = Field(default=0.08, ge=0, le=1)
-
-    @model_validator(mode="after")
-    def _grids(self) -> BModeSettings:
-        dl, ds = self.tissue_decimation
-        if dl < 1 or ds < 1 or self.n_lines % dl or self.n_samples % ds:
-            raise ValueError(f"tissue_decimation {self.tissue_decimation} must divide "
-                             f"(n_lines, n_samples) = ({self.n_lines}, {self.n_samples})")
-        if min(self.uniform_block) < 0:
-            raise ValueError(f"uniform_block {self.uniform_block} must not be negative")
-        return self
 
 
 # --- hashing of integer voxel coordinates ---------------------------------------------------

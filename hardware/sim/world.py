@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ConfigDict, Field, field_validator, model_validator
 
 from autobiopsy import transforms as tf
 from autobiopsy.context import BuildContext
@@ -42,78 +41,20 @@ from autobiopsy.devices import NeedleTruth, RobotDescription, TrueLesion, World
 from autobiopsy.errors import ConfigError
 from autobiopsy.hardware.sim import robot_urdf
 from autobiopsy.hardware.sim.bullet import pybullet as p
-from autobiopsy.hardware.sim.contact import ContactConfig, ContactState, TissueContact
-from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel, parse
-from autobiopsy.hardware.sim.needle_forces import NeedleForceConfig, NeedleForceModel
+from autobiopsy.hardware.sim.config import WorldConfig
+from autobiopsy.hardware.sim.contact import ContactState, TissueContact
+from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel
+from autobiopsy.hardware.sim.needle_forces import NeedleForceModel
 from autobiopsy.hardware.sim.needle_physics import NeedlePhysics
-from autobiopsy.hardware.sim.phantom import AIR, Phantom, PhantomConfig, random_layout, seeded_rng
+from autobiopsy.hardware.sim.phantom import AIR, Phantom, seeded_rng
 from autobiopsy.hardware.sim.pose_history import PoseHistory
-from autobiopsy.model import Atlas, Config, Pose, SurfaceMesh
+from autobiopsy.model import Atlas, Pose, SurfaceMesh
 from autobiopsy.tool import ToolModel
 
 __all__ = ["SimWorld", "WorldConfig", "check_display", "perturb", "world_from_context"]
 
 FloatArray = NDArray[np.float64]
 _Vec3 = tuple[float, float, float]
-
-
-class WorldConfig(Config):
-    """The simulated world (``world: {plugin: pybullet, params: ...}`` in a profile).
-
-    Attributes:
-        gui: open the PyBullet window (default headless DIRECT).
-        time_step_s: physics and control period (1 kHz).
-        gravity_m_s2: gravity along -z.
-        phantom: the mannequin, agar block and targets.
-        phantom_seed: draws a randomised phantom layout (targets, their echogenicity, the
-            abdomen's unevenness, the liver's depth, the atlas's scale and offset) within the
-            ranges of :class:`~autobiopsy.hardware.sim.phantom.PhantomRanges`, separately from
-            the run's seed; None (default): ``phantom`` as given.
-        contact: probe–skin contact and compression.
-        errors: the error model: ``perfect``, ``default`` or a mapping of overrides.
-        needle_forces: the needle–tissue force model (puncture, cutting, friction) acting on
-            the tissue and, through the guide, on the probe; ``enabled: false`` turns it off
-            (``sim-perfect``).
-        tool: the nominal tool (CAD ``T_E_U``, ``T_E_C``); default
-            :func:`~autobiopsy.hardware.sim.robot_urdf.sim_tool`.
-        base_position_m: robot base position in PyBullet's world frame.
-        base_yaw_rad: robot base yaw in PyBullet's world frame.
-        home_q: the arm's initial (and home) joint positions, rad.
-        position_gain, velocity_gain: PyBullet POSITION_CONTROL gains of the arm's joint
-            position servo (and of holding a position).
-        solver_iterations: PyBullet constraint-solver iterations per step (the joint motors
-            are constraints; fewer is faster, 20 keeps the position servo stiff).
-    """
-
-    model_config = ConfigDict(arbitrary_types_allowed=True)
-
-    gui: bool = False
-    time_step_s: float = Field(default=1e-3, gt=0, le=0.01)
-    gravity_m_s2: float = Field(default=9.81, ge=0)
-    phantom: PhantomConfig = Field(default_factory=PhantomConfig)
-    phantom_seed: int | None = Field(default=None, ge=0, le=2**63 - 1)
-    contact: ContactConfig = Field(default_factory=ContactConfig)
-    errors: ErrorModel = Field(default_factory=ErrorModel)
-    needle_forces: NeedleForceConfig = Field(default_factory=NeedleForceConfig)
-    tool: ToolModel = Field(default_factory=robot_urdf.sim_tool)
-    base_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    base_yaw_rad: float = 0.0
-    home_q: tuple[float, float, float, float, float, float, float] = tuple(  # type: ignore[assignment]
-        float(v) for v in robot_urdf.HOME_Q)
-    position_gain: float = Field(default=0.3, gt=0, le=1)
-    velocity_gain: float = Field(default=1.0, gt=0, le=2)
-    solver_iterations: int = Field(default=20, ge=1, le=200)
-
-    @field_validator("errors", mode="before")
-    @classmethod
-    def _parse_errors(cls, value: Any) -> ErrorModel:
-        return parse(value)
-
-    @model_validator(mode="after")
-    def _draw_phantom(self) -> WorldConfig:
-        if self.phantom_seed is not None:
-            self.phantom = random_layout(self.phantom, self.phantom_seed)
-        return self
 
 
 def perturb(T: FloatArray, cal: Calibration, rng: np.random.Generator) -> FloatArray:

@@ -1,0 +1,118 @@
+"""Parameters of the emulated lab (world and arm twin), in a module of their own:
+``autobiopsy validate`` imports these without PyBullet or pinocchio."""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import Field, model_validator
+
+from autobiopsy.hardware.sim.config import SimCameraConfig, SimUltrasoundConfig, WorldConfig
+from autobiopsy.model import Config
+from autobiopsy.profiles.schema import CameraView
+
+
+class KstEmulatorConfig(Config):
+    """The emulated KST server.
+
+    Attributes:
+        host: loopback address it listens on (a free port is picked).
+        servo_period_s, impedance_period_s: virtual time one direct-servo / impedance
+            set-point stands for, s (published to ``arm: kst-iiwa``).
+        accept_timeout_s: how long it waits for the arm to connect after the world is built.
+    """
+
+    host: str = "127.0.0.1"
+    servo_period_s: float = Field(default=0.005, ge=0.001, le=0.1)
+    impedance_period_s: float = Field(default=0.030, ge=0.001, le=0.2)
+    accept_timeout_s: float = Field(default=60.0, gt=0, le=600)
+
+
+class GuideConfig(Config):
+    """The emulated guide's servos and mechanics (published to ``dynamixel-ings``).
+
+    Attributes:
+        angle_id, insertion_id: servo IDs.
+        angle_gear_ratio: motor turns per guide turn.
+        insertion_lead_m: needle travel per insertion motor turn, m.
+        angle_start_rad: the guide's angle when the lab starts (above its lower stop, which is
+            at the tool's ``needle_guide.angle_min_rad``), rad.
+    """
+
+    angle_id: int = Field(default=1, ge=0, le=252)
+    insertion_id: int = Field(default=2, ge=0, le=252)
+    angle_gear_ratio: float = Field(default=1.0, gt=0, le=1000)
+    insertion_lead_m: float = Field(default=0.008, gt=0, le=0.05)
+    angle_start_rad: float = Field(default=math.radians(20.0), ge=0, le=math.pi)
+
+    @model_validator(mode="after")
+    def _ids(self) -> GuideConfig:
+        if self.angle_id == self.insertion_id:
+            raise ValueError("angle_id and insertion_id must differ")
+        return self
+
+
+class PlusEmulatorConfig(Config):
+    """The emulated PLUS server (:class:`IgtlImageServer` on the simulated probe, frames from
+    :class:`~autobiopsy.hardware.emulated_lab.probe.LabProbeFrames`).
+
+    Attributes:
+        host: loopback address it listens on (a free port is picked).
+        device: the IMAGE device name (PLUS: ``Image_Reference``).
+        tick_hz: how often the stream looks at the world (a still world is noticed this soon).
+        still_s: wall time the world must stand still before its frame is rendered, s.
+        resend_s: wall time between two sends of the same instant's frame, s.
+        probe: the simulated scanner (image size, spacing, imaging), as ``ultrasound:
+            pybullet`` takes it.
+    """
+
+    host: str = "127.0.0.1"
+    device: str = Field(default="Image_Reference", min_length=1, max_length=20)
+    tick_hz: float = Field(default=100.0, gt=0, le=1000)
+    still_s: float = Field(default=0.15, ge=0, le=5)
+    resend_s: float = Field(default=0.05, ge=0, le=5)
+    probe: SimUltrasoundConfig = Field(default_factory=SimUltrasoundConfig)
+
+
+class RealSenseRecordingConfig(Config):
+    """The ``.db3`` the world records of its simulated camera for ``camera: realsense``
+    (:mod:`~autobiopsy.hardware.emulated_lab.camera_view`).
+
+    Attributes:
+        view: where the ``camera_pose`` step puts the camera (restate the profile's
+            ``workflow.camera_view``); None: no recording (``camera: realsense`` cannot ask for
+            ``source: world``).
+        camera: the simulated camera (intrinsics, range, lighting).
+        depth_scale_m: metres per z16 count in the recording (0.1 mm keeps the simulated
+            depth's precision).
+    """
+
+    view: CameraView | None = None
+    camera: SimCameraConfig = Field(default_factory=SimCameraConfig)
+    depth_scale_m: float = Field(default=1e-4, gt=0, le=0.01)
+
+
+class EmulatedLabConfig(WorldConfig):
+    """``world: emulated-lab``: the ``pybullet`` world's parameters plus the emulators'.
+
+    Attributes:
+        kst: the emulated KST server; guide: the emulated needle guide; plus: the emulated
+        PLUS server; realsense: the recording of the simulated camera.
+    """
+
+    kst: KstEmulatorConfig = Field(default_factory=KstEmulatorConfig)
+    guide: GuideConfig = Field(default_factory=GuideConfig)
+    plus: PlusEmulatorConfig = Field(default_factory=PlusEmulatorConfig)
+    realsense: RealSenseRecordingConfig = Field(default_factory=RealSenseRecordingConfig)
+
+
+class KstTwinConfig(Config):
+    """Parameters of ``arm: pybullet-kst``.
+
+    Attributes:
+        servo_period_s: period of one direct-servo set-point, s (KST arm default 5 ms).
+        impedance_period_s: period of one impedance set-point, s (the server's 30 ms).
+    """
+
+    servo_period_s: float = Field(default=0.005, ge=0.001, le=0.1)
+    impedance_period_s: float = Field(default=0.030, ge=0.001, le=0.2)
