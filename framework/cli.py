@@ -82,8 +82,12 @@ def main() -> None:
               help="Serve the run live over OpenIGTLink for 3D Slicer's OpenIGTLinkIF "
                    "(US frames, probe and needle, lesions, scan path, step); binds "
                    "127.0.0.1 unless HOST is given. See docs/slicer.md.")
+@click.option("--record", is_flag=True,
+              help="Keep the raw device streams in RUN/recording (US frames as a Slicer "
+                   ".seq.nrrd, RGB-D as .db3, arm states as JSON lines) for replay: "
+                   "profiles/replay.yaml. See docs/recording.md.")
 def run(profile: str, out_dir: str | None, force: bool, seed: int | None,
-        sets: tuple[str, ...], dry_run: bool, slicer: str | None) -> None:
+        sets: tuple[str, ...], dry_run: bool, slicer: str | None, record: bool) -> None:
     """Run the whole procedure of PROFILE (a path, or a name in profiles/)."""
     from autobiopsy.engine import Engine
     from autobiopsy.profiles import load_profile
@@ -105,6 +109,9 @@ def run(profile: str, out_dir: str | None, force: bool, seed: int | None,
 
         registry = default_registry()
         live_view = _live_view(slicer) if slicer is not None else None
+        recorder = _installed("recorders", "streams", "--record")() if record else None
+        if recorder is not None:
+            registry.pm.register(recorder, name="stream-recorder")
         try:
             if live_view is not None:  # an observer on the registry the run uses
                 registry.pm.register(live_view, name="slicer-live-view")
@@ -114,12 +121,24 @@ def run(profile: str, out_dir: str | None, force: bool, seed: int | None,
             except OSError as exc:  # the engine reports these as ConfigError; belt and braces
                 raise ConfigError([f"--out: cannot create the run folder {out_dir or ''}: "
                                    f"{exc.strerror or exc}"]) from None
-            with out.status(f"running {prof.name} (seed {prof.seed})"):
-                report = engine.run()
+            from autobiopsy.reporting.progress import RunProgress
+
+            # live progress on stderr, only when the output is a terminal
+            progress = RunProgress(err if out.is_terminal else None,
+                                   title=f"{prof.name} (seed {prof.seed})",
+                                   max_lesions=prof.workflow.max_lesions)
+            registry.pm.register(progress, name="run-progress")
+            try:
+                with progress:
+                    report = engine.run()
+            finally:
+                registry.pm.unregister(progress)
         finally:
             if live_view is not None:
                 registry.pm.unregister(live_view)
                 live_view.close()
+            if recorder is not None:
+                registry.pm.unregister(recorder)
     except AutobiopsyError as exc:
         _fail_input(exc)
         return
@@ -157,6 +176,18 @@ def _live_view(address: str) -> Any:
         raise ConfigError(["--slicer: no live view is installed (entry point "
                            "autobiopsy.live_views: slicer, in autobiopsy[hardware])"])
     return next(iter(eps)).load()(address)
+
+
+def _installed(group: str, name: str, option: str) -> Any:
+    """The object of entry point ``name`` in group ``autobiopsy.<group>``, loaded; a
+    ConfigError naming ``option`` when it is not installed."""
+    from importlib import metadata
+
+    eps = metadata.entry_points(group=f"autobiopsy.{group}", name=name)
+    if not eps:
+        raise ConfigError([f"{option}: not installed (entry point autobiopsy.{group}: "
+                           f"{name}, in autobiopsy[hardware])"])
+    return next(iter(eps)).load()
 
 
 @main.command(epilog=f"Example:\n\n  {EXAMPLES['validate']}")
@@ -303,6 +334,15 @@ def devices(profile: str, as_json: bool, sets: tuple[str, ...]) -> None:
         err.print(f"[red]failed[/red]: {', '.join(failed)}")
         sys.exit(1)
 
+
+from autobiopsy.cli_calibrate import calibrate as _calibrate  # noqa: E402
+
+main.add_command(_calibrate)
+
+
+main.add_command(__import__("autobiopsy.compare.command", fromlist=["compare"]).compare)
+
+main.add_command(__import__("autobiopsy.reporting.command", fromlist=["x"]).report_command)
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -41,6 +41,7 @@ from autobiopsy.devices import NeedleTruth, RobotDescription, TrueLesion, World
 from autobiopsy.errors import ConfigError
 from autobiopsy.hardware.sim import robot_urdf
 from autobiopsy.hardware.sim.bullet import pybullet as p
+from autobiopsy.hardware.sim.calibration_targets import add_board, with_bead
 from autobiopsy.hardware.sim.config import WorldConfig
 from autobiopsy.hardware.sim.contact import ContactState, TissueContact
 from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel
@@ -139,6 +140,9 @@ class SimWorld(World):
         # --- patient and contact
         self.phantom = Phantom(cfg.phantom, seed=self.seed,
                                keypoint_placement_sd_m=self.errors.keypoint_placement_sd_m)
+        if cfg.calibration.bead is not None:  # the probe calibration's point target
+            self.phantom.tissue = with_bead(self.phantom.tissue,  # type: ignore[method-assign]
+                                            cfg.calibration.bead)
         self.contact = TissueContact(self.phantom, probe=self.tool.probe, config=cfg.contact,
                                      errors=self.errors, rng=self.rng("contact/force_noise"))
         # --- physics
@@ -201,6 +205,10 @@ class SimWorld(World):
             p.setJointMotorControl2(self.robot_id, j, p.POSITION_CONTROL, targetPosition=0.0,
                                     force=50.0, physicsClientId=c)
         self._add_phantom_visuals()
+        board = self.config.calibration.board
+        self.board_body = None if board is None else add_board(
+            c, self.T_W_B, board, self.phantom.config.table_height_m,
+            self.urdf_path.parent.parent / "calibration")
 
     def _w_pose(self, T_B_X: FloatArray) -> tuple[list[float], list[float]]:
         """PyBullet (position, quaternion) in W of a pose given in B."""

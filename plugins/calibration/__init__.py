@@ -1,0 +1,1 @@
+"""Calibrations of the rig, plugins of the ``calibration`` kind (``autobiopsy calibrate``)."""
