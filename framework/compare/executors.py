@@ -126,6 +126,26 @@ def check_address(address: str | None) -> None:
                            "ray://HOST:PORT of a Ray cluster's head"])
 
 
+def probe_address(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse a ``HOST:PORT`` where nothing accepts a TCP connection within ``timeout_s``
+    (Ray itself retries for a minute or more before it gives up).
+
+    Raises:
+        ConfigError: one line naming ``--address``.
+    """
+    import socket
+
+    if address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise ConfigError([f"--address {address}: no Ray cluster answers there "
+                           f"({exc.strerror or exc})"]) from None
+
+
 def run_ray(specs: Sequence[AttemptSpec], address: str | None, done: Done,
             num_cpus: int | None = None) -> None:
     """Run ``specs`` as Ray tasks (one CPU each).
@@ -149,6 +169,8 @@ def run_ray(specs: Sequence[AttemptSpec], address: str | None, done: Done,
     except ImportError:
         raise ConfigError(["--executor ray: Ray is not installed; pip install "
                            "'autobiopsy[ray]'"]) from None
+    if address is not None:
+        probe_address(address)
     started = False
     if not ray.is_initialized():
         try:
