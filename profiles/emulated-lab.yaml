@@ -17,10 +17,12 @@ world:
     phantom:
       center_xy_m: [0.66, 0.0]
     realsense:
-      view: &camera_view     # the camera view below: the world records what it sees there
-        position_m: [0.66, 0.10, 0.55]
-        look_at_m: [0.66, 0.10, 0.0]
-        right_m: [1.0, 0.0, 0.0]
+      # workflow.camera_view (below, the same YAML node): the world records what the camera
+      # sees from there, so the two must not differ (tests/emulated_lab/test_world.py)
+      view: &camera_view     # sim-base's view: every marker whole, long side along the body
+        position_m: [0.66, 0.08, 0.55]
+        look_at_m: [0.66, 0.08, 0.0]
+        right_m: [0.0, 1.0, 0.0]
 devices:
   arm:
     plugin: kst-iiwa

@@ -1,21 +1,34 @@
-"""The whole procedure on the emulated lab: `profiles/emulated-lab.yaml` with the real KST and
-Dynamixel adapters on their emulators, backed by the simulated world — and the same short run
-on the twin (`arm: pybullet-kst`, simulated guide: same seed, controller law and periods, no
-wire). The targets must be hit, and the emulated errors within 0.5 mm of the twin's.
+"""The whole procedure on the emulated lab (issue 10, done-when): `profiles/emulated-lab.yaml`
+with the four real adapters — KST, Dynamixel, PLUS/OpenIGTLink, RealSense from a `.db3` — on
+their emulators, backed by the one simulated world, served live to a plain pyigtl client as
+`--slicer` serves it; and the same short run on the simulated twin (`arm: pybullet-kst`, the
+simulated guide, camera and probe: same seed, world parameters, controller law and periods,
+no wire). The targets must be hit, the emulated errors within 0.5 mm of the twin's, and the
+client must have received IMAGE, TRANSFORM and POINT messages matching the run's frames and
+lesions.
 
 The scan is shortened as in `tests/test_end_to_end.py` (3 sweeps, two targets, nothing saved).
-The emulated run is one module-scoped fixture, shared by the checks here (and the next issue's).
+Each run is one module-scoped fixture, shared by the checks here.
 """
 
 from __future__ import annotations
 
+import threading
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pyigtl
 import pytest
 import yaml
 
 import autobiopsy
+from autobiopsy import hookimpl
+from autobiopsy.components import Registry
+from autobiopsy.hardware.igtl.geometry import image_to_probe_mm
+from autobiopsy.hardware.igtl.live_view import open_live_view
+from autobiopsy.model import UltrasoundFrame
 
 ROOT = Path(__file__).resolve().parents[2]
 LESIONS = 2
@@ -28,29 +41,94 @@ PHANTOM = {"center_xy_m": [0.66, 0.0], "lesion_count": LESIONS,
            "lesion_diameter_range_m": list(DIAMETER_RANGE_M)}
 
 
-def _run(tmp: Path, name: str, overrides: dict) -> autobiopsy.model.TrialReport:
+def _profile(tmp: Path, name: str, overrides: dict) -> Path:
     data = {"extends": str(ROOT / "profiles" / "emulated-lab.yaml"), "name": name,
             **SHORT, **overrides}
     path = tmp / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return autobiopsy.run(path, out_dir=tmp / name)
+    return path
+
+
+class Seen:
+    """What the engine handed the observers (the frames as stamped, the lesions found)."""
+
+    def __init__(self) -> None:
+        self.frames: list[UltrasoundFrame] = []
+        self.lesions: list[Any] = []
+
+    @hookimpl
+    def autobiopsy_frame_acquired(self, frame):
+        self.frames.append(frame)
+
+    @hookimpl
+    def autobiopsy_lesion_found(self, lesion):
+        self.lesions.append(lesion)
+
+
+class Listener:
+    """A plain pyigtl client that keeps every message it is handed, by device."""
+
+    def __init__(self, port: int) -> None:
+        self.client = pyigtl.OpenIGTLinkClient("127.0.0.1", port)
+        self.messages: dict[str, list[Any]] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.02):
+            self._take()
+
+    def _take(self) -> None:
+        for m in self.client.get_latest_messages():
+            self.messages.setdefault(m.device_name, []).append(m)
+
+    def wait_for_step(self, step: str, timeout_s: float = 10.0) -> None:
+        """Until the STRING ``Step`` says ``step`` (or ``timeout_s`` passed)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            steps = self.messages.get("Step", [])
+            if steps and steps[-1].string == step:
+                return
+            time.sleep(0.05)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._take()
+        self.client.stop()
 
 
 @pytest.fixture(scope="module")
-def emulated_run(tmp_path_factory):
-    """The short emulated run (KST and Dynamixel adapters on the emulated lab)."""
+def emulated(tmp_path_factory):
+    """The short emulated run, with the live view on a free port and a pyigtl client on it:
+    (report, frames and lesions the observers saw, messages the client received)."""
     tmp = tmp_path_factory.mktemp("emulated")
-    return _run(tmp, "emulated", {"world": {"params": {"phantom": PHANTOM}}})
+    view, seen = open_live_view("127.0.0.1:0"), Seen()
+    registry = Registry(plugins=[view, seen])
+    listener = Listener(view.server.port)
+    try:
+        report = autobiopsy.run(_profile(tmp, "emulated",
+                                         {"world": {"params": {"phantom": PHANTOM}}}),
+                                out_dir=tmp / "emulated", registry=registry)
+        listener.wait_for_step("finished")  # the server's last messages reach the client
+    finally:
+        listener.stop()
+        view.close()
+    return report, seen, listener.messages
 
 
 @pytest.fixture(scope="module")
 def twin_run(tmp_path_factory):
-    """The same short run simulated like for like: `arm: pybullet-kst` on `world: pybullet`."""
+    """The same short run simulated like for like: `arm: pybullet-kst` on `world: pybullet`
+    with the simulated guide, camera and probe."""
     tmp = tmp_path_factory.mktemp("twin")
-    return _run(tmp, "twin", {
+    path = _profile(tmp, "twin", {
         "world": {"plugin": "pybullet", "params": {"errors": "default", "phantom": PHANTOM}},
-        "devices": {"arm": {"plugin": "pybullet-kst"}, "needle_driver": {"plugin": "pybullet"}},
+        "devices": {"arm": {"plugin": "pybullet-kst"}, "needle_driver": {"plugin": "pybullet"},
+                    "ultrasound": {"plugin": "pybullet"}, "camera": {"plugin": "pybullet"}},
     })
+    return autobiopsy.run(path, out_dir=tmp / "twin")
 
 
 def _truth(report) -> dict[int, float]:
@@ -64,13 +142,22 @@ def _by_target(report) -> list[tuple[np.ndarray, float]]:
             if r.evaluator == "ground-truth" and r.error_m is not None]
 
 
+def _mm(T: np.ndarray) -> np.ndarray:
+    out = np.array(T, dtype=float)
+    out[:3, 3] *= 1000.0
+    return out
+
+
 @pytest.mark.slow
-def test_the_emulated_lab_completes_the_procedure_and_hits_the_targets(emulated_run):
-    report = emulated_run
+def test_the_emulated_lab_completes_the_procedure_on_the_four_real_adapters(emulated):
+    report, seen, _ = emulated
     assert report.status == "completed", (report.failed_step, report.error_type, report.error)
-    assert report.components["arm"].startswith("kst-iiwa")
-    assert report.components["needle_driver"].startswith("dynamixel-ings")
+    for slot, plugin in (("arm", "kst-iiwa"), ("needle_driver", "dynamixel-ings"),
+                         ("ultrasound", "plus-igtl"), ("camera", "realsense")):
+        assert report.components[slot].startswith(plugin), report.components
     assert report.frames > 0 and report.frames_in_contact == report.frames
+    # the frames came over the wire: the reader's host clock stamped each one
+    assert seen.frames and all(f.host_time_s is not None for f in seen.frames)
     errors = _truth(report)
     assert len(errors) == LESIONS, errors
     for label, err in errors.items():
@@ -79,11 +166,12 @@ def test_the_emulated_lab_completes_the_procedure_and_hits_the_targets(emulated_
 
 
 @pytest.mark.slow
-def test_the_emulated_errors_are_within_half_a_millimetre_of_the_twin(emulated_run, twin_run):
+def test_the_emulated_errors_are_within_half_a_millimetre_of_the_twin(emulated, twin_run):
+    report = emulated[0]
     assert twin_run.status == "completed", (twin_run.failed_step, twin_run.error)
     # Every target both runs needled (a run may skip one whose confirmation image at the
     # reached pose shows no detection within the tolerance: a borderline, per-run outcome).
-    emu, twin = _by_target(emulated_run), _by_target(twin_run)
+    emu, twin = _by_target(report), _by_target(twin_run)
     diffs = []
     for target, err in emu:
         near = [tw for tw in twin if np.linalg.norm(tw[0] - target) < DIAMETER_RANGE_M[0] / 2]
@@ -91,3 +179,30 @@ def test_the_emulated_errors_are_within_half_a_millimetre_of_the_twin(emulated_r
             diffs.append(abs(err - near[0][1]))
     assert diffs, "no target needled in both runs"
     assert max(diffs) < 5e-4, [round(d * 1e3, 3) for d in diffs]
+
+
+@pytest.mark.slow
+def test_a_pyigtl_client_on_the_live_view_receives_the_runs_frames_and_lesions(emulated):
+    report, seen, got = emulated
+    assert {"USFrame", "ProbeToBase", "Lesions"} <= set(got), sorted(got)
+    # every IMAGE is one of the run's frames, placed at its T_B^F (mm)
+    by_image = {f.image.tobytes(): f for f in seen.frames}
+    for msg in got["USFrame"]:
+        frame = by_image.get(np.asarray(msg.image)[0].tobytes())
+        assert frame is not None, "an IMAGE that is none of the run's frames"
+        T_B_U = _mm(np.asarray(frame.probe_pose.matrix))
+        np.testing.assert_allclose(msg.ijk_to_world_matrix,
+                                   T_B_U @ image_to_probe_mm(frame.spacing_mm, frame.origin_px),
+                                   atol=1e-3)
+    # every ProbeToBase is the pose of one of the run's frames
+    poses = np.array([_mm(np.asarray(f.probe_pose.matrix)) for f in seen.frames])
+    for msg in got["ProbeToBase"]:
+        assert np.abs(poses - np.asarray(msg.matrix)).max(axis=(1, 2)).min() < 1e-3
+    # the last POINT message holds every lesion the run found, at its centroid (mm)
+    assert seen.lesions and len(seen.lesions) >= LESIONS
+    last = got["Lesions"][-1]
+    np.testing.assert_allclose(np.asarray(last.positions, dtype=float),
+                               np.array([les.centroid for les in seen.lesions]) * 1000.0,
+                               atol=1e-3)
+    assert last.names == [f"lesion {les.label}" for les in seen.lesions]
+    assert report.status == "completed"
