@@ -103,7 +103,7 @@ class Engine:
                     self.report.safe_actions.append(f"{what} during the safe stop: deferred")
                 self._save()
                 self.registry.notify("autobiopsy_run_finished", report=self.report,
-                                     run_dir=str(self.run_dir), extra={})
+                                     run_dir=str(self.run_dir), extra={"data": self.data})
             finally:
                 root.removeHandler(self.recorder.log_handler)
                 self.recorder.close()

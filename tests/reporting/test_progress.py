@@ -1,0 +1,98 @@
+"""Live progress of a run: the sequence of states on a run of fakes, nothing drawn without a
+terminal, and the command's output clean when it is not one."""
+
+from __future__ import annotations
+
+import io
+import itertools
+from pathlib import Path
+from typing import Any
+
+from click.testing import CliRunner
+from rich.console import Console
+
+from autobiopsy.cli import main
+from autobiopsy.components import Registry
+from autobiopsy.engine import Engine
+from autobiopsy.profiles import load_profile
+from autobiopsy.reporting.progress import ProgressState, RunProgress
+from tests import fakes
+
+
+def _run(progress: RunProgress, write_profile: Any, tmp_path: Path) -> None:
+    reg = Registry(plugins=[fakes, progress], autoload=False)
+    fakes.JOURNAL.clear()
+    profile = load_profile(write_profile(fakes.full_profile_data()), reg)
+    with progress:
+        report = Engine(profile, out_dir=tmp_path / "run", registry=reg).run()
+    assert report.status == "completed", report.error
+
+
+def test_a_run_goes_through_the_expected_states(write_profile: Any, tmp_path: Path) -> None:
+    tick = itertools.count()
+    progress = RunProgress(None, max_lesions=10, clock=lambda: float(next(tick)))
+    _run(progress, write_profile, tmp_path)
+    seen = [(s.step, s.frame, s.frames, s.in_contact, s.detections, s.lesion, s.lesions)
+            for s in progress.states]
+    steps = list(dict.fromkeys(s[0] for s in seen))
+    assert steps == ["build", "connect", "home_needle", "preflight", "camera_pose", "capture",
+                     "keypoints", "registration", "roi", "scan_plan", "scan_preflight",
+                     "scan", "clustering", "export", "needles", "needle[0]", "assessment"]
+    scan = [s[1:5] for s in seen if s[0] == "scan"]
+    assert scan == [(0, 3, 0, 0), (1, 3, 1, 1), (2, 3, 2, 2), (3, 3, 3, 3)]
+    assert [s for s in seen if s[0] == "needle[0]"] == [("needle[0]", 3, 3, 3, 3, 1, 1)]
+    # frames planned known once scan_plan finished; remaining time from the frames so far
+    assert all(s.frames is None for s in progress.states[:10])
+    left = [s.remaining_s for s in progress.states if s.step == "scan"]
+    assert left[0] is None and left[-1] == 0.0 and left[1] is not None and left[1] > left[2]
+    assert [s.elapsed_s for s in progress.states] == sorted(s.elapsed_s for s in progress.states)
+
+
+def test_progress_line_and_estimate() -> None:
+    s = ProgressState(step="scan", frame=12, frames=131, in_contact=9, detections=1,
+                      elapsed_s=75.4, remaining_s=610.0)
+    assert s.line() == ("scan · frame 12/131 · contact 75 % · 1 detection · elapsed 1:15 · "
+                        "~10:10 left in scan")
+    n = ProgressState(step="needle[3]", frame=131, frames=131, in_contact=131, detections=44,
+                      lesion=2, lesions=4, elapsed_s=3600.0)
+    assert n.line() == ("needle[3] · frame 131/131 · contact 100 % · 44 detections · "
+                        "lesion 2/4 · elapsed 60:00")
+    now = [0.0]
+    p = RunProgress(None, max_lesions=2, clock=lambda: now[0])
+    p.autobiopsy_step_started("needle[0]")  # the needles' clock starts at 0
+    p.autobiopsy_lesion_found()
+    p.autobiopsy_lesion_found()
+    p.autobiopsy_lesion_found()  # a third lesion beyond max_lesions is not targeted
+    assert (p.states[-1].lesion, p.states[-1].lesions, p.states[-1].remaining_s) == (1, 2, None)
+    now[0] = 20.0
+    p.autobiopsy_step_started("needle[1]")  # one lesion took 20 s, this one is left
+    assert (p.states[-1].lesion, p.states[-1].remaining_s) == (2, 20.0)
+    assert p.states[-1].line().endswith("lesion 2/2 · elapsed 0:20 · ~0:20 left in needle[1]")
+
+
+def test_nothing_is_drawn_without_a_terminal(write_profile: Any, tmp_path: Path) -> None:
+    buf = io.StringIO()
+    progress = RunProgress(Console(file=buf, force_terminal=False), title="fake")
+    assert not progress.enabled
+    _run(progress, write_profile, tmp_path)
+    assert buf.getvalue() == "" and progress.states
+
+
+def test_a_terminal_gets_the_live_line(write_profile: Any, tmp_path: Path) -> None:
+    buf = io.StringIO()
+    progress = RunProgress(Console(file=buf, force_terminal=True, width=200), title="fake")
+    assert progress.enabled
+    _run(progress, write_profile, tmp_path)
+    assert "fake · " in buf.getvalue() and "frame 3/3" in buf.getvalue()
+
+
+def test_run_command_output_is_clean_and_the_run_has_its_page(registry: Registry,
+                                                              write_profile: Any,
+                                                              tmp_path: Path) -> None:
+    path = write_profile(fakes.full_profile_data())
+    res = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0, res.output
+    assert "\x1b" not in res.output and "\r" not in res.output
+    assert "elapsed" not in res.output and "frame 1/3" not in res.output
+    assert "fake: completed" in res.output and "run folder:" in res.output
+    assert (tmp_path / "r" / "report.html").is_file()
