@@ -1,15 +1,24 @@
 """``world: emulated-lab``: a rehearsal of the lab. The simulated rig (the same
 :class:`~autobiopsy.hardware.sim.world.SimWorld` as ``world: pybullet``, same parameters)
-with the KST server emulated on a free loopback port and the Dynamixel bus emulated on a
-pseudo-terminal, both backed by the world (:mod:`~autobiopsy.hardware.emulated_lab.lab`), so
-the real adapters (``arm: kst-iiwa``, ``needle_driver: dynamixel-ings``) move the PyBullet
-iiwa and needle. Camera and ultrasound stay the simulated ones.
+with an emulator for each of the four real adapters, all backed by this one world:
+
+- the KST server on a free loopback port (``arm: kst-iiwa``) and the Dynamixel bus on a
+  pseudo-terminal (``needle_driver: dynamixel-ings``), on the lab's virtual clock
+  (:mod:`~autobiopsy.hardware.emulated_lab.lab`): they move the PyBullet iiwa and needle;
+- a PLUS-like OpenIGTLink server on a free loopback port (``ultrasound: plus-igtl``):
+  :class:`~autobiopsy.hardware.igtl.emulator.IgtlImageServer` streaming the simulated probe,
+  a frame rendered once the world stands still
+  (:mod:`~autobiopsy.hardware.emulated_lab.probe`);
+- a ``.db3`` recording of the simulated camera (``camera: realsense``), rendered when the
+  world is built from the camera view the profile restates in ``realsense.view``
+  (:mod:`~autobiopsy.hardware.emulated_lab.camera_view`; a fixed capture).
 
 The addresses are published through :meth:`EmulatedLabWorld.device_params`; a profile asks
-for them with ``host: world`` (arm) and ``port: world`` (guide). With them the world also
-publishes what the emulated hardware fixes and the adapter must agree with: the arm's
-set-point periods (the KST emulator's virtual clock charges each set-point one of them) and
-the guide's IDs, gear ratio, lead and the angle at its lower stop.
+for them with ``host: world`` (arm, ultrasound), ``port: world`` (guide) and ``source: world``
+(camera). With them the world also publishes what the emulated hardware fixes and the adapter
+must agree with: the arm's set-point periods (the KST emulator's virtual clock charges each
+set-point one of them), the guide's IDs, gear ratio, lead and the angle at its lower stop, the
+IMAGE device name, and the recording's looped playback.
 """
 
 from __future__ import annotations
