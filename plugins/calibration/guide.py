@@ -1,0 +1,501 @@
+"""Needle-guide calibration (paper, Sec. II-E): sweep the guide angle, find the needle's entry
+pixel in each ultrasound frame, and fit the angle-to-pixel relation by linear regression.
+
+**Pixel convention** (:mod:`autobiopsy.imaging`): pixel (x, y) is column x, row y; the probe
+frame U has x lateral along the columns and z along the beam, ``x_U = (x − ox)·Sx``,
+``z_U = (y − oy)·Sy`` (``origin_px`` = (ox, oy) = (256, 0): row 0 is the plane of the probe
+face's centre). The guide turns in the image plane about ``needle_guide.pivot_u``; at guide
+angle θ the needle leaves the pivot along ``(sin θ, 0, cos θ)``.
+
+**Entry pixel**: the column ``x_e`` at which the needle's line crosses row ``y = oy`` (the face
+plane ``z_U = 0``, where the needle enters the skin under the probe), found from the needle
+segmented in the image and extrapolated to that row where the image does not cover it (the
+convex sector starts below the face at the guide's side). With the nominal geometry
+``x_e(θ) = ox + (p_x + (−p_z)·tan θ)/Sx`` (pivot ``p`` in mm): over the paper's 30–40° sweep
+about 1.3 px per degree with the default guide.
+
+**Fit**: ``x_e = slope · θ + intercept`` (θ the commanded angle) by least squares over the
+sweep, stored as :class:`~autobiopsy.calibration.model.GuideFit`; the paper's form
+``θ[°] = β0 · pixel + β1`` is kept in ``extra`` (``beta0_deg_per_px``, ``beta1_deg``). The
+systematic guide offset (true − commanded) is the mean of ``θ_seen − θ_commanded`` over the
+sweep, ``θ_seen`` the angle the nominal geometry gives the measured entry pixel
+(``atan((x_U(x_e) − p_x)/(−p_z))``); the planner's angle is then commanded as ``θ − offset``.
+
+The paper publishes β0 = 0.03682, β1 = 47.3703 (its image convention, not stated): they do not
+map onto its own 30–40° sweep here (θ = 30° would need pixel −472), so they are quoted, never
+used as defaults: every rig is fitted.
+
+Needle segmentation (:func:`find_needle_line`): in a corridor around the line the commanded
+angle predicts, pixels brighter than midway between the corridor's median and its 99.5th
+percentile; a RANSAC line through them (direction within ``max_angle_error_rad`` of the
+prediction: speckle and echo blobs are not lines); then an intensity-weighted principal-axis
+fit to the pixels within a few pixels of it, twice.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field, model_validator
+
+from autobiopsy.calibration.model import CalibrationResult, GuideFit, Views
+from autobiopsy.context import BuildContext
+from autobiopsy.devices import takes_wait
+from autobiopsy.errors import CalibrationError
+from autobiopsy.model import Config, Pose
+from autobiopsy.stages import Calibrator
+from autobiopsy.tool import NeedleGuideGeometry
+
+FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "PAPER_BETA0",
+    "PAPER_BETA1",
+    "GuideCalibrator",
+    "GuideConfig",
+    "GuideSweepFit",
+    "NeedleLine",
+    "entry_pixel",
+    "find_needle_line",
+    "fit_guide",
+    "nominal_entry_px",
+]
+
+PAPER_BETA0 = 0.03682
+"""The paper's published slope, degrees per pixel (its own convention; quoted, not used)."""
+PAPER_BETA1 = 47.3703
+"""The paper's published intercept, degrees (quoted, not used)."""
+
+
+class GuideConfig(Config):
+    """Parameters of the guide calibration (metres, radians; the sweep in degrees as the paper).
+
+    Attributes:
+        probe_point_m: where the probe's face centre is put (B), pointing straight down
+            (``-z`` of B), in a water bath, agar or the phantom's agar block: the needle must
+            be in a uniform, weakly echoic medium at each angle.
+        yaw_rad: the probe's turn about the vertical (its x axis from base x).
+        start_deg, stop_deg, step_deg: the sweep (paper: 30° to 40° in 1° steps).
+        insertion_depth_m: how far the needle is inserted at each angle, from the pivot (short:
+            a long needle bends, which tilts the fitted line).
+        min_views: fewest angles with a needle found for a result.
+        corridor_px: half-width of the search corridor around the predicted needle line.
+        fit_length_px: length of needle, from where it is first seen, fitted by a line.
+        max_angle_error_rad: largest difference between the predicted and the found needle
+            direction.
+        min_pixels: fewest bright needle pixels for a frame to count.
+    """
+
+    probe_point_m: tuple[float, float, float] = (0.50, 0.09, 0.186)
+    yaw_rad: float = 0.0
+    start_deg: float = Field(default=30.0, ge=0.0, le=89.0)
+    stop_deg: float = Field(default=40.0, ge=0.0, le=89.0)
+    step_deg: float = Field(default=1.0, gt=0.0, le=30.0)
+    insertion_depth_m: float = Field(default=0.05, gt=0.0, le=0.1)
+    min_views: int = Field(default=6, ge=3, le=200)
+    corridor_px: float = Field(default=30.0, gt=2.0, le=200.0)
+    fit_length_px: float = Field(default=120.0, gt=10.0, le=1000.0)
+    max_angle_error_rad: float = Field(default=0.06, gt=0.0, le=0.5)
+    min_pixels: int = Field(default=40, ge=5)
+
+    @model_validator(mode="after")
+    def _sweep(self) -> GuideConfig:
+        if self.stop_deg < self.start_deg:
+            raise ValueError("stop_deg must not be below start_deg")
+        return self
+
+    def angles_rad(self) -> list[float]:
+        """The sweep's commanded angles, radians."""
+        n = math.floor((self.stop_deg - self.start_deg) / self.step_deg + 1e-9) + 1
+        return [math.radians(self.start_deg + k * self.step_deg) for k in range(n)]
+
+
+@dataclass(frozen=True)
+class NeedleLine:
+    """A needle found in an image (pixels): its centre line as a curve in the frame of a line
+    through ``point`` along ``direction``: at distance ``t`` along it, the needle is
+    ``a + b·t + c·t²`` pixels across (towards ``(-direction[1], direction[0])``).
+
+    Attributes:
+        point: (2,) origin of the line frame (x, y); direction: (2,) unit direction, +y.
+        coefficients: (a, b, c) of the across-offset; t_range: the (first, last) t seen.
+        samples: how many centre-line samples were fitted; rms_px: their RMS residual.
+    """
+
+    point: FloatArray
+    direction: FloatArray
+    coefficients: tuple[float, float, float]
+    t_range: tuple[float, float]
+    samples: int
+    rms_px: float
+
+    def angle_rad(self, spacing_mm: Sequence[float] = (0.2, 0.2)) -> float:
+        """The needle's in-plane angle from the beam axis z_U towards +x_U, radians (the
+        guide's convention), from the line's direction and the pixel spacing."""
+        sx, sy = (float(v) for v in spacing_mm)
+        return math.atan2(float(self.direction[0]) * sx, float(self.direction[1]) * sy)
+
+    def at(self, t: float | FloatArray) -> FloatArray:
+        """Pixel(s) (…, 2) of the centre line at distance(s) ``t`` along the line frame."""
+        t = np.asarray(t, dtype=float)
+        a, b, c = self.coefficients
+        n = np.array([-self.direction[1], self.direction[0]])
+        out: FloatArray = (self.point + t[..., None] * self.direction
+                           + (a + b * t + c * t * t)[..., None] * n)
+        return out
+
+
+def _pivot_px(guide: NeedleGuideGeometry, spacing_mm: Sequence[float],
+              origin_px: Sequence[float]) -> FloatArray:
+    sx, sy = (float(v) / 1000.0 for v in spacing_mm)
+    p = np.asarray(guide.pivot_u, dtype=float)
+    return np.array([p[0] / sx + float(origin_px[0]), p[2] / sy + float(origin_px[1])])
+
+
+def _direction_px(angle_rad: float, spacing_mm: Sequence[float]) -> FloatArray:
+    sx, sy = (float(v) for v in spacing_mm)
+    d = np.array([math.sin(angle_rad) / sx, math.cos(angle_rad) / sy])
+    out: FloatArray = d / np.linalg.norm(d)
+    return out
+
+
+def nominal_entry_px(guide: NeedleGuideGeometry, angle_rad: float | FloatArray,
+                     spacing_mm: Sequence[float] = (0.2, 0.2),
+                     origin_px: Sequence[float] = (256.0, 0.0)) -> FloatArray:
+    """The entry pixel column (see the module docstring) the nominal geometry predicts for a
+    needle at ``angle_rad`` (scalar or array)."""
+    p = np.asarray(guide.pivot_u, dtype=float)
+    sx, sy = (float(v) / 1000.0 for v in spacing_mm)
+    z_face = (0.0 - float(origin_px[1])) * sy  # z_U of the entry row (0 by default)
+    x_u = p[0] + (z_face - p[2]) * np.tan(np.asarray(angle_rad, dtype=float))
+    out: FloatArray = np.asarray(x_u / sx + float(origin_px[0]), dtype=float)
+    return out
+
+
+def seen_angle_rad(guide: NeedleGuideGeometry, entry_px: float | FloatArray,
+                   spacing_mm: Sequence[float] = (0.2, 0.2),
+                   origin_px: Sequence[float] = (256.0, 0.0)) -> FloatArray:
+    """The guide angle the nominal geometry gives an entry pixel column (inverse of
+    :func:`nominal_entry_px`), radians."""
+    p = np.asarray(guide.pivot_u, dtype=float)
+    sx, sy = (float(v) / 1000.0 for v in spacing_mm)
+    z_face = (0.0 - float(origin_px[1])) * sy
+    x_u = (np.asarray(entry_px, dtype=float) - float(origin_px[0])) * sx
+    out: FloatArray = np.arctan2(x_u - p[0], z_face - p[2])
+    return out
+
+
+def _line_kernel(direction: FloatArray, length_px: int) -> NDArray[np.float32]:
+    """A normalised line of ``length_px`` pixels along ``direction``, for averaging along it."""
+    import cv2
+
+    k = np.zeros((length_px, length_px), np.float32)
+    c = (length_px - 1) / 2.0
+    half = (length_px - 1) / 2.0
+    p0 = (round(c - half * direction[0]), round(c - half * direction[1]))
+    p1 = (round(c + half * direction[0]), round(c + half * direction[1]))
+    cv2.line(k, p0, p1, 1.0, 1, lineType=cv2.LINE_AA)
+    out: NDArray[np.float32] = k / k.sum()
+    return out
+
+
+def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
+                     predicted_direction: FloatArray, *, corridor_px: float = 30.0,
+                     max_angle_error_rad: float = 0.06, min_pixels: int = 40,
+                     fit_length_px: float = 120.0, min_contrast: float = 55.0,
+                     seed: int = 0) -> NeedleLine | None:
+    """The needle's centre line in ``image`` (H, W), searched within ``corridor_px`` of the
+    line through ``predicted_point`` along ``predicted_direction`` (pixels, direction towards
+    +y); None when no needle of at least ``min_pixels`` bright pixels is found.
+
+    Steps: the image averaged along the predicted direction over 21 px (speckle averages out,
+    a needle does not); in the corridor, the pixels brighter than midway between its median
+    and its 99.9th percentile (which must exceed the median by ``min_contrast`` grey levels:
+    averaged speckle alone reaches ~35, a needle ~85); a RANSAC line through them (direction within
+    ``max_angle_error_rad`` of the prediction), kept over its longest run without gaps of 10
+    px; across it, every pixel along, the centroid of the averaged brightness above the
+    median within 5 px; a straight line fitted to the ``fit_length_px`` of them nearest the
+    entry (a needle bends in tissue, c·s² from where it enters: the shallow part is the
+    straightest).
+    """
+    import cv2
+
+    img = np.asarray(image, dtype=np.float32)
+    h, w = img.shape
+    d0 = np.asarray(predicted_direction, dtype=float)
+    d0 = d0 / np.linalg.norm(d0)
+    n0 = np.array([-d0[1], d0[0]])
+    yy, xx = np.mgrid[0:h, 0:w]
+    rel_x, rel_y = xx - predicted_point[0], yy - predicted_point[1]
+    across = rel_x * n0[0] + rel_y * n0[1]
+    along = rel_x * d0[0] + rel_y * d0[1]
+    corridor = (np.abs(across) <= corridor_px) & (along > 0) & (img > 0)
+    # normalised: pixels outside the imaged sector (0) do not darken the needle's ends
+    kernel = _line_kernel(d0, 21)
+    inside = (img > 0).astype(np.float32)
+    cover = cv2.filter2D(inside, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+    smooth = cv2.filter2D(img, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+    smooth = np.where(cover > 0.5, smooth / np.maximum(cover, 1e-6), 0.0).astype(np.float32)
+    vals = smooth[corridor]
+    if vals.size < min_pixels:
+        return None
+    background = float(np.median(vals))
+    top = float(np.percentile(vals, 99.9))
+    if top < background + min_contrast:  # no needle: speckle alone, averaged along a line
+        return None
+    bright = corridor & (smooth >= 0.5 * (background + top))
+    pts = np.column_stack([xx[bright], yy[bright]]).astype(float)
+    if len(pts) < min_pixels:
+        return None
+    rng = np.random.default_rng(seed)
+    best: tuple[int, FloatArray, FloatArray] | None = None
+    cos_max = math.cos(max_angle_error_rad)
+    for _ in range(300):
+        i, j = rng.choice(len(pts), size=2, replace=False)
+        v = pts[j] - pts[i]
+        norm = float(np.linalg.norm(v))
+        if norm < 10.0:
+            continue
+        v = v / norm
+        if v[1] < 0:
+            v = -v
+        if float(v @ d0) < cos_max:
+            continue
+        nv = np.array([-v[1], v[0]])
+        count = int(np.count_nonzero(np.abs((pts - pts[i]) @ nv) <= 2.0))
+        if best is None or count > best[0]:
+            best = (count, pts[i], v)
+    if best is None or best[0] < min_pixels:
+        return None
+    _, point, direction = best
+    nv = np.array([-direction[1], direction[0]])
+    t_in = np.sort((pts - point)[np.abs((pts - point) @ nv) <= 2.0] @ direction)
+    runs = np.split(t_in, np.flatnonzero(np.diff(t_in) > 10.0) + 1)
+    run = max(runs, key=len)
+    if len(run) < min_pixels:
+        return None
+    t = np.arange(float(run[0]), float(run[-1]) + 0.5, 1.0)
+    offs = np.arange(-5.0, 5.01, 0.5)
+    rms, samples = 0.0, 0
+    for _ in range(4):  # re-centre the window on the found line until it settles
+        nv = np.array([-direction[1], direction[0]])
+        sample = (point[None, None, :] + t[:, None, None] * direction
+                  + offs[None, :, None] * nv).astype(np.float32)
+        prof = cv2.remap(smooth, sample[..., 0], sample[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0.0).astype(float)
+        wgt = np.clip(prof - background, 0.0, None)
+        ok = wgt.max(axis=1) >= 0.3 * (top - background)
+        if ok.sum() < 10:
+            return None
+        u = (wgt[ok] * offs).sum(axis=1) / wgt[ok].sum(axis=1)
+        tt = t[ok]
+        near = tt <= tt[0] + fit_length_px
+        u, tt = u[near], tt[near]
+        keep = np.ones(len(tt), bool)
+        coef = np.zeros(2)
+        resid = np.zeros(len(tt))
+        for _ in range(2):
+            coef = np.polyfit(tt[keep], u[keep], 1)
+            resid = u - np.polyval(coef, tt)
+            keep = np.abs(resid) <= max(1.0, 3.0 * float(np.std(resid[keep])))
+        rms, samples = float(np.sqrt(np.mean(resid[keep] ** 2))), int(keep.sum())
+        slope, shift = float(coef[0]), float(coef[1])
+        point = point + shift * nv
+        direction = direction + slope * nv
+        direction = direction / np.linalg.norm(direction)
+        t = t[(t >= tt[0] - 5.0) & (t <= tt[-1] + 5.0)] if len(tt) > 10 else t
+        if abs(shift) < 0.01 and abs(slope) < 1e-4:
+            break
+    c0, c1 = 0.0, 0.0
+    t_range = (float(t[0]), float(t[-1]))
+    return NeedleLine(point=np.asarray(point, dtype=float),
+                      direction=np.asarray(direction, dtype=float), coefficients=(c0, c1, 0.0),
+                      t_range=t_range, samples=samples, rms_px=rms)
+
+
+def entry_pixel(line: NeedleLine, origin_px: Sequence[float] = (256.0, 0.0)) -> float:
+    """The column at which the needle's centre line, extended beyond where it is seen,
+    crosses the entry row ``y = origin_px[1]`` (see the module docstring)."""
+    row = float(origin_px[1])
+    if abs(float(line.direction[1])) < 1e-6:
+        raise CalibrationError("the needle runs along the image rows; no entry pixel")
+    t = (row - float(line.point[1])) / float(line.direction[1])
+    for _ in range(6):  # Newton on y(t) = row along the curve
+        y = float(line.at(t)[1])
+        h = 1e-3
+        dy = (float(line.at(t + h)[1]) - y) / h
+        if abs(dy) < 1e-9:
+            break
+        t -= (y - row) / dy
+    return float(line.at(t)[0])
+
+
+@dataclass(frozen=True)
+class GuideSweepFit:
+    """The result of :func:`fit_guide`.
+
+    Attributes:
+        slope_px_per_rad, intercept_px: ``entry_px = slope · θ + intercept`` (θ commanded).
+        beta0_deg_per_px, beta1_deg: the paper's form ``θ[°] = β0 · entry_px + β1``.
+        offset_rad: systematic guide offset, true − commanded.
+        rms_fit_px: RMS residual of the linear fit, pixels.
+        rms_before_deg, rms_after_deg: RMS of ``θ_seen − θ_commanded`` before and after
+            removing the offset, degrees.
+        rms_before_px, rms_after_px: RMS of the measured entry pixel against the nominal
+            prediction at the commanded angle, before and after adding the offset, pixels.
+    """
+
+    slope_px_per_rad: float
+    intercept_px: float
+    beta0_deg_per_px: float
+    beta1_deg: float
+    offset_rad: float
+    rms_fit_px: float
+    rms_before_deg: float
+    rms_after_deg: float
+    rms_before_px: float
+    rms_after_px: float
+
+
+def fit_guide(angles_rad: Sequence[float], entry_px: Sequence[float],
+              guide: NeedleGuideGeometry, spacing_mm: Sequence[float] = (0.2, 0.2),
+              origin_px: Sequence[float] = (256.0, 0.0), min_views: int = 3,
+              line_angles_rad: Sequence[float] | None = None) -> GuideSweepFit:
+    """Fit the commanded angles (rad) against the measured entry pixels (see the module
+    docstring). The offset is the mean of ``θ_seen − θ_commanded`` with ``θ_seen`` the
+    measured needle directions ``line_angles_rad`` when given (:attr:`NeedleLine.angle_rad`),
+    else the angles the nominal geometry gives the entry pixels.
+
+    Raises:
+        CalibrationError: fewer than ``min_views`` (at least 3) angles, or all the same.
+    """
+    a = np.asarray(angles_rad, dtype=float)
+    x = np.asarray(entry_px, dtype=float)
+    need = max(3, int(min_views))
+    if len(a) < need or len(a) != len(x):
+        raise CalibrationError(f"guide calibration: {len(a)} usable angle(s) with a needle "
+                               f"found; {need} needed")
+    if float(np.ptp(a)) < 1e-6:
+        raise CalibrationError("guide calibration: every view has the same guide angle")
+    slope, intercept = np.polyfit(a, x, 1)
+    beta0, beta1 = np.polyfit(x, np.rad2deg(a), 1)
+    resid_fit = x - (slope * a + intercept)
+    seen = (seen_angle_rad(guide, x, spacing_mm, origin_px) if line_angles_rad is None
+            else np.asarray(line_angles_rad, dtype=float))
+    if len(seen) != len(a):
+        raise CalibrationError("guide calibration: one needle direction per angle needed")
+    diff = seen - a
+    offset = float(np.mean(diff))
+    pred_before = nominal_entry_px(guide, a, spacing_mm, origin_px)
+    pred_after = nominal_entry_px(guide, a + offset, spacing_mm, origin_px)
+    rms = lambda v: float(np.sqrt(np.mean(np.square(v))))  # noqa: E731
+    return GuideSweepFit(
+        slope_px_per_rad=float(slope), intercept_px=float(intercept),
+        beta0_deg_per_px=float(beta0), beta1_deg=float(beta1), offset_rad=offset,
+        rms_fit_px=rms(resid_fit), rms_before_deg=rms(np.rad2deg(diff)),
+        rms_after_deg=rms(np.rad2deg(diff - offset)), rms_before_px=rms(x - pred_before),
+        rms_after_px=rms(x - pred_after))
+
+
+def guide_offset_rad(calibration: Any) -> float:
+    """The guide offset (true − commanded, rad) of a calibration file's ``guide`` result, 0
+    without one."""
+    result = calibration.get("guide") if calibration is not None else None
+    if result is None or result.guide is None:
+        return 0.0
+    return float(result.guide.offset_rad)
+
+
+class GuideCalibrator(Calibrator):
+    """``calibration: guide``: the paper's guide sweep on the rig (see the module docstring).
+
+    The controller puts the probe at ``probe_point_m`` in contact; at each angle of the sweep
+    the guide turns (needle out), the needle goes in by ``insertion_depth_m``, one frame is
+    taken, the needle comes out. The guide is homed first if it is not.
+    """
+
+    measures = "guide"
+    config: GuideConfig
+
+    def __init__(self, config: GuideConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+
+    def probe_pose(self) -> Pose:
+        """The probe pose of the sweep (B): face centre at ``probe_point_m``, beam down."""
+        c, s = math.cos(self.config.yaw_rad), math.sin(self.config.yaw_rad)
+        R = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])  # x turned by yaw, z down
+        return Pose.from_rt(R, self.config.probe_point_m, parent="B", child="U")
+
+    def calibrate(self, rig: Any, log: logging.Logger) -> CalibrationResult:
+        """Sweep, find the needle in every frame, fit (see the class docstring).
+
+        Raises:
+            CalibrationError: fewer than ``min_views`` angles with a needle found.
+        """
+        cfg = self.config
+        arm, ctl = rig.one("arm"), rig.one("controller")
+        us, needle = rig.one("ultrasound"), rig.one("needle_driver")
+        guide = arm.tool.needle_guide
+        motion = ctl.move_to(arm, self.probe_pose(), contact=True)
+        if motion.skipped or not motion.reached:
+            raise CalibrationError(f"guide calibration: the probe did not reach the sweep "
+                                   f"pose ({motion.note or 'not reached'})")
+        hold = {"wait": lambda dt: ctl.hold(arm, dt)} if takes_wait(needle.insert) else {}
+        if not needle.state().homed:
+            needle.home()
+        angles: list[float] = []
+        entries: list[float] = []
+        seen: list[float] = []
+        reasons: list[str] = []
+        try:
+            for k, angle in enumerate(cfg.angles_rad()):
+                needle.set_angle(angle, **hold)
+                needle.insert(cfg.insertion_depth_m, **hold)
+                frame = us.frame()
+                needle.retract(**hold)
+                line = find_needle_line(
+                    frame.image, _pivot_px(guide, frame.spacing_mm, frame.origin_px),
+                    _direction_px(angle, frame.spacing_mm), corridor_px=cfg.corridor_px,
+                    max_angle_error_rad=cfg.max_angle_error_rad, min_pixels=cfg.min_pixels,
+                    fit_length_px=cfg.fit_length_px, seed=k)
+                if line is None:
+                    reasons.append(f"view {k} ({math.degrees(angle):.1f}°): no needle found")
+                    continue
+                angles.append(angle)
+                entries.append(entry_pixel(line, frame.origin_px))
+                seen.append(line.angle_rad(frame.spacing_mm))
+                log.info("guide: %.1f° -> entry pixel %.2f (%d px, line rms %.2f px)",
+                         math.degrees(angle), entries[-1], line.pixels, line.rms_px)
+        finally:
+            needle.retract(**hold)
+            arm.stop()
+        if len(angles) < cfg.min_views:
+            raise CalibrationError(f"guide calibration: {len(angles)} of "
+                                   f"{len(cfg.angles_rad())} angles with a needle found; "
+                                   f"{cfg.min_views} needed ({'; '.join(reasons)})")
+        spacing, origin = frame.spacing_mm, frame.origin_px
+        fit = fit_guide(angles, entries, guide, spacing, origin, cfg.min_views,
+                        line_angles_rad=seen)
+        log.info("guide: offset %.3f°, fit rms %.2f px", math.degrees(fit.offset_rad),
+                 fit.rms_fit_px)
+        return CalibrationResult(
+            kind="guide", method="guide",
+            guide=GuideFit(slope_px_per_rad=fit.slope_px_per_rad,
+                           intercept_px=fit.intercept_px, offset_rad=fit.offset_rad),
+            residual_before={"rms_deg": fit.rms_before_deg, "rms_px": fit.rms_before_px},
+            residual_after={"rms_deg": fit.rms_after_deg, "rms_px": fit.rms_after_px},
+            views=Views(used=len(angles), rejected=len(reasons), reasons=reasons),
+            extra={"beta0_deg_per_px": fit.beta0_deg_per_px, "beta1_deg": fit.beta1_deg,
+                   "fit_rms_px": fit.rms_fit_px, "angles_deg": [math.degrees(a) for a in angles],
+                   "entry_px": entries})
+
+
+def make_guide_calibrator(config: GuideConfig, context: BuildContext) -> GuideCalibrator:
+    """Factory of ``calibration: guide``."""
+    return GuideCalibrator(config, context)
