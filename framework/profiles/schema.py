@@ -56,6 +56,14 @@ class CameraView(BaseModel):
         return self
 
 
+WORKFLOW_STEPS: tuple[str, ...] = (
+    "home_needle", "preflight", "camera_pose", "capture", "keypoints", "registration", "roi",
+    "scan_plan", "scan_preflight", "scan", "clustering", "export", "needles", "assessment")
+"""The names of the engine's steps in order (:data:`autobiopsy.engine.steps.STEPS`, what
+``workflow.stop_after`` accepts), spelt out here so that validating a profile does not import
+the engine and its libraries (tests/test_import_speed.py checks that the two agree)."""
+
+
 class Workflow(BaseModel):
     """Settings of the procedure itself.
 
@@ -105,9 +113,7 @@ class Workflow(BaseModel):
     def _known_step(cls, value: str | None) -> str | None:
         if value is None:
             return value
-        from autobiopsy.engine.steps import step_names
-
-        names = step_names()
+        names = list(WORKFLOW_STEPS)
         if value not in names:
             raise ValueError(f"unknown step {value!r}{suggest(value, names)}; steps: "
                              f"{', '.join(names)}")
