@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from autobiopsy.components import ComponentSpec
     from autobiopsy.devices import ArmState
     from autobiopsy.model import (
+        Atlas,
         Detection,
         Insertion,
         Lesion,
@@ -77,6 +78,12 @@ def autobiopsy_capture_acquired(
     """An RGB-D capture was taken (``capture.camera_pose`` is ``T_B^C``, its cloud in B);
     ``arm_state`` is the arm's state read with it and ``tool`` the arm's nominal tool model
     (``T_E^U``, ``T_E^C``), so a recorder can keep what replaying the run needs."""
+
+
+@hookspec
+def autobiopsy_atlas_loaded(atlas: Atlas, run_id: str, run_dir: str) -> None:
+    """The registration step loaded the atlas it registers to the capture (frame A, metres):
+    the simulated patient's or a CT segmentation's."""
 
 
 @hookspec

@@ -20,6 +20,8 @@
   keeps its frames.
 - ``camera_NNN.db3``: each capture as a RealSense recording
   (:func:`autobiopsy.hardware.realsense.recording.record_captures`).
+- ``atlas.json``: the atlas the registration step loaded (an :class:`~autobiopsy.model.Atlas`
+  record, the atlas JSON file ``workflow.atlas`` takes).
 - ``recording.json``: the manifest: format version, the arm's nominal tool model, the files.
 
 Probe poses in the sequence are interpolated from the arm states at the frame's timestamp
@@ -43,7 +45,7 @@ from autobiopsy.errors import ProtocolError
 from autobiopsy.model import Pose, UltrasoundFrame
 
 __all__ = [
-    "ARM_STATES", "FORMAT", "FRAMES_META", "FRAMES_RAW", "MANIFEST", "SEQ_NRRD",
+    "ARM_STATES", "ATLAS", "FORMAT", "FRAMES_META", "FRAMES_RAW", "MANIFEST", "SEQ_NRRD",
     "ArmStateLine", "JsonLinesWriter", "RecordingError", "UltrasoundFrames",
     "UltrasoundSequenceWriter", "arm_state_from_json", "arm_state_to_json", "camera_file",
     "image_to_probe_mm", "interpolate_pose", "read_arm_states", "read_json_lines",
@@ -52,6 +54,7 @@ __all__ = [
 
 FORMAT = "autobiopsy-recording/1"
 MANIFEST = "recording.json"
+ATLAS = "atlas.json"
 ARM_STATES = "arm_states.jsonl"
 SEQ_NRRD = "ultrasound.seq.nrrd"
 FRAMES_RAW = "ultrasound.frames.u8"

@@ -19,6 +19,8 @@ class Register(Step):
     def run(self, ctx: StepContext) -> dict[str, Any]:
         atlas = load_atlas(ctx.profile.workflow.atlas, ctx.profile.source, ctx.rig.world,
                            organ=ctx.profile.workflow.organ)
+        ctx.notify("autobiopsy_atlas_loaded", atlas=atlas, run_id=ctx.run_id,
+                   run_dir=str(ctx.run_dir))
         reg = ctx.rig.one("registration").register(ctx.data["capture"], ctx.data["keypoints"],
                                                    atlas)
         ctx.data["atlas"], ctx.data["registration"] = atlas, reg

@@ -1,0 +1,288 @@
+"""The ``replay`` devices: ultrasound, camera, arm and needle driver over one recording.
+
+- ``ultrasound: replay`` hands out the recorded frames in order (pixels, geometry, device and
+  host timestamps, contact as recorded) and moves the session's cursor to each; after the last
+  one it raises :class:`~autobiopsy.errors.DeviceTimeout`.
+- ``camera: replay`` plays capture ``i`` back from ``camera_NNN.db3`` through the RealSense
+  playback code (``camera: realsense`` with ``source: file:…``) and moves the cursor to it.
+- ``arm: replay`` reports the arm state recorded with the event at the cursor: it accepts
+  joint position set-points and "completes" every move by following the recording (the state
+  does not follow the commands; each servo call moves the clock on by one period). Its tool
+  model is the recorded one, its kinematics the iiwa 7 R800 URDF generated for that tool.
+- ``needle_driver: replay`` keeps a guide angle in memory and refuses to insert
+  (:class:`~autobiopsy.errors.DeviceFault`): a recording holds no tissue to insert into, so
+  ``profiles/replay.yaml`` stops after the export step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from autobiopsy.context import BuildContext
+from autobiopsy.devices import (
+    Arm,
+    ArmState,
+    Capability,
+    DepthCamera,
+    NeedleDriver,
+    NeedleState,
+    RobotDescription,
+    UltrasoundSource,
+)
+from autobiopsy.errors import DeviceFault, DeviceTimeout, ProtocolError
+from autobiopsy.hardware.replay import session as sessions
+from autobiopsy.hardware.replay.config import ReplayArmConfig, ReplayConfig
+from autobiopsy.model import RGBDCapture, UltrasoundFrame
+from autobiopsy.tool import ToolModel
+
+__all__ = ["ReplayArm", "ReplayCamera", "ReplayNeedleDriver", "ReplayUltrasound"]
+
+
+class _SessionUser:
+    """Opens the session on first use: the one at ``config.path``, or (path None) the one the
+    replay ultrasound opened (the devices connect in kind order, the arm before it)."""
+
+    config: ReplayConfig
+    name: str
+    _session: sessions.ReplaySession | None = None
+
+    @property
+    def session(self) -> sessions.ReplaySession:
+        if self._session is None:
+            self._session = (sessions.open_session(self.config.path)
+                             if self.config.path is not None
+                             else sessions.current_session(self.name))
+        return self._session
+
+    def _drop_session(self) -> None:
+        if self._session is not None:
+            sessions.release(self._session)
+            self._session = None
+
+
+class ReplayUltrasound(_SessionUser, UltrasoundSource):
+    """The recorded ultrasound frames, in order."""
+
+    capabilities = frozenset()
+
+    def __init__(self, config: ReplayConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+        self.next_frame = 0
+
+    def _connect(self) -> None:
+        if self.config.path is None:
+            raise ProtocolError("params.path is not set: the replay ultrasound needs a "
+                                "--record run folder", device=self.name)
+        frames = self.session.frames  # read now: a damaged file fails the connect step
+        if not len(frames):
+            raise ProtocolError(f"{self.session.folder}: the recording holds no ultrasound "
+                                "frame", device=self.name)
+        self.next_frame = 0
+
+    def _close(self) -> None:
+        self._drop_session()
+
+    def frame(self) -> UltrasoundFrame:
+        """The next recorded frame (its index, timestamps and contact as recorded).
+
+        Raises:
+            DeviceTimeout: every recorded frame has been handed out.
+        """
+        self._require_connected()
+        frames = self.session.frames
+        k = self.next_frame
+        if k >= len(frames):
+            raise DeviceTimeout(f"{self.session.folder}: the recording ended after "
+                                f"{len(frames)} frames", device=self.name)
+        self.session.state_of("frame", k, self.name)
+        self.next_frame += 1
+        return frames.frame(k)
+
+    def describe(self) -> dict[str, str]:
+        """The replayed recording."""
+        folder = "" if self._session is None else str(self._session.folder)
+        return {"model": "replay (recorded ultrasound frames)", "serial": "", "firmware": "",
+                "address": folder}
+
+
+class ReplayCamera(_SessionUser, DepthCamera):
+    """The recorded RGB-D captures, each played back from its ``.db3`` through the RealSense
+    playback path."""
+
+    capabilities = frozenset()
+
+    def __init__(self, config: ReplayConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+        self.next_capture = 0
+
+    def _connect(self) -> None:
+        self.next_capture = 0
+
+    def _close(self) -> None:
+        self._drop_session()
+
+    def capture(self) -> RGBDCapture:
+        """Capture ``i`` (the ``i``-th call) as the RealSense playback reads it.
+
+        Raises:
+            DeviceTimeout: every recorded capture has been handed out.
+            ProtocolError: a missing or damaged ``.db3`` (the playback's error).
+        """
+        self._require_connected()
+        from autobiopsy.hardware.realsense.camera import RealSenseCamera, RealSenseConfig
+
+        files = self.session.captures
+        i = self.next_capture
+        if i >= len(files):
+            raise DeviceTimeout(f"{self.session.folder}: the recording holds {len(files)} "
+                                "captures", device=self.name)
+        if not files[i].is_file():
+            raise ProtocolError(f"{files[i]}: missing", device=self.name)
+        camera = RealSenseCamera(RealSenseConfig(source=f"file:{files[i]}", warmup_frames=0,
+                                                 repeat=True),
+                                 self.context)
+        with camera:
+            capture = camera.capture()
+        self.session.state_of("capture", i, self.name)
+        self.next_capture += 1
+        return capture
+
+
+class ReplayArm(_SessionUser, Arm):
+    """The recorded arm: reports the state recorded with the event at the session's cursor;
+    takes joint position set-points and follows the recording instead of them."""
+
+    capabilities = frozenset({Capability.JOINT_POSITION, Capability.FORCE_SENSING,
+                              Capability.CONTACT_SENSING})
+
+    def __init__(self, config: ReplayArmConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+        self._description: RobotDescription | None = None
+        self._base: ArmState | None = None
+        self._ticks = 0
+
+    def _connect(self) -> None:
+        self._base, self._ticks = None, 0
+
+    def _close(self) -> None:
+        self._drop_session()
+
+    @property
+    def tool(self) -> ToolModel:
+        """The recorded nominal tool (the default tool model if the run recorded none)."""
+        return self.session.tool or ToolModel()
+
+    @property
+    def description(self) -> RobotDescription:
+        """The iiwa 7 R800 with the recorded tool (URDF generated for it)."""
+        if self._description is None:
+            from autobiopsy.hardware.sim import robot_urdf
+
+            tool = self.tool
+            self._description = robot_urdf.description(tool, robot_urdf.write_urdf(tool))
+        return self._description
+
+    @property
+    def control_period_s(self) -> float:
+        """One servo call, seconds (``params.control_period_s``)."""
+        return float(self.config.control_period_s)  # type: ignore[attr-defined]
+
+    def state(self) -> ArmState:
+        """The state recorded with the event at the cursor, exactly; after servo calls since
+        the cursor moved, the same state with its clock moved on by one period per call."""
+        self._require_connected()
+        recorded = self.session.current
+        if recorded is not self._base:
+            self._base, self._ticks = recorded, 0
+        if not self._ticks:
+            return recorded
+        return recorded.model_copy(update={
+            "time_s": recorded.time_s + self._ticks * self.control_period_s,
+            "dq": np.zeros_like(recorded.dq)})
+
+    def servo_joint_positions(self, q: np.ndarray) -> ArmState:
+        """Accept the set-point ``q`` (rad) and follow the recording for one period."""
+        self._require_connected()
+        self.state()
+        self._ticks += 1
+        return self.state()
+
+    def stop(self) -> None:
+        """Nothing moves in a replay."""
+
+    def stats(self) -> dict[str, Any]:
+        """The replayed recording."""
+        return {"replay": str(self._session.folder) if self._session else ""}
+
+
+class ReplayNeedleDriver(_SessionUser, NeedleDriver):
+    """A guide that homes and turns in memory and refuses to insert (nothing to insert into
+    offline)."""
+
+    capabilities = frozenset()
+
+    def __init__(self, config: ReplayConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+        self._state = NeedleState(angle_rad=0.0, depth_m=0.0, homed=False)
+
+    def _connect(self) -> None:
+        self._state = NeedleState(angle_rad=0.0, depth_m=0.0, homed=False)
+
+    def _close(self) -> None:
+        self._drop_session()
+
+    def home(self) -> NeedleState:
+        """Zero both joints (in memory)."""
+        self._require_connected()
+        self._state = NeedleState(angle_rad=0.0, depth_m=0.0, homed=True)
+        return self._state
+
+    def set_angle(self, angle_rad: float) -> NeedleState:
+        """Set the guide angle (in memory), rad."""
+        self._require_connected()
+        self._state = self._state.model_copy(update={"angle_rad": float(angle_rad)})
+        return self._state
+
+    def insert(self, depth_m: float) -> NeedleState:
+        """Refused: a replay has no tissue to insert into.
+
+        Raises:
+            DeviceFault: always.
+        """
+        raise DeviceFault("a replay does not insert the needle (the recording holds no "
+                          "tissue); stop the workflow before the needles step "
+                          "(workflow.stop_after: export)", device=self.name)
+
+    def retract(self) -> NeedleState:
+        """Depth 0 (it never left it)."""
+        self._require_connected()
+        return self._state
+
+    def state(self) -> NeedleState:
+        """The in-memory joint state."""
+        return self._state
+
+    def stop(self) -> None:
+        """Nothing moves in a replay."""
+
+
+def make_ultrasound(config: ReplayConfig, context: BuildContext) -> ReplayUltrasound:
+    """Factory of ``ultrasound: replay``."""
+    return ReplayUltrasound(config, context)
+
+
+def make_camera(config: ReplayConfig, context: BuildContext) -> ReplayCamera:
+    """Factory of ``camera: replay``."""
+    return ReplayCamera(config, context)
+
+
+def make_arm(config: ReplayArmConfig, context: BuildContext) -> ReplayArm:
+    """Factory of ``arm: replay``."""
+    return ReplayArm(config, context)
+
+
+def make_needle_driver(config: ReplayConfig, context: BuildContext) -> ReplayNeedleDriver:
+    """Factory of ``needle_driver: replay``."""
+    return ReplayNeedleDriver(config, context)
