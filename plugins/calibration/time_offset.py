@@ -1,0 +1,323 @@
+"""Ultrasound time-offset calibration: how much older a frame's image is than its timestamp.
+
+The probe moves back and forth over a fixed point target (a bead, or a small lesion) along its
+image's lateral axis while the arm's states are recorded at every control step and frames are
+taken as they come. For a candidate offset δ (a frame stamped ``t`` was taken at ``t + δ``; a
+latency L is δ = −L), every frame's target pixel is lifted to the base frame with the probe
+pose of the arm at ``t + δ`` (nominal tool, :func:`autobiopsy.imaging.pixels_to_probe`): with
+the right δ the lifted points of the fixed target coincide, with a wrong one they spread by the
+probe's speed × the error, one way when it moves left and the other when it moves right. The
+cost is their mean squared distance from their centroid; it is minimised over a coarse grid of
+δ (``search_s``, ``grid_step_s``), then by golden-section search in the bracket around the
+best grid point (to ``tolerance_s``). Back-and-forth motion keeps the target's pixel-dependent
+detection bias (a function of where it is in the image, the same both ways) out of δ.
+
+Conventions: seconds; the result is :attr:`CalibrationResult.time_offset_s` = δ (true
+acquisition time − timestamp); the engine pairs a frame with the arm's state at
+``timestamp + δ`` (it waits out −δ at each scan pose before taking the frame, so the frame it
+stamps with the arm's current pose shows that pose). The arm's clock and the frames'
+timestamps must be one clock (the simulated rig's simulated time; on the lab's rig the host's
+receive times of both streams).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+
+from autobiopsy.calibration.model import CalibrationResult, Views
+from autobiopsy.context import BuildContext
+from autobiopsy.errors import CalibrationError
+from autobiopsy.imaging import pixels_to_probe, probe_to_pixels
+from autobiopsy.model import Config, Pose
+from autobiopsy.stages import Calibrator
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["PoseTrack", "TimeOffsetCalibrator", "TimeOffsetConfig", "TimeOffsetFit",
+           "estimate_time_offset", "target_pixel"]
+
+
+class TimeOffsetConfig(Config):
+    """Parameters of the time-offset calibration (metres, seconds, radians).
+
+    Attributes:
+        target_m: the point target's position (B), roughly: the probe is put over it and the
+            image searched around it (the estimate does not use it otherwise).
+        depth_m: how deep below the probe face the target is imaged (the probe's face goes to
+            ``target_m`` + ``depth_m`` along +z of B, pointing down).
+        yaw_rad: the probe's turn about the vertical.
+        amplitude_m: half the back-and-forth travel along the image's lateral axis.
+        period_s: one back-and-forth; cycles: how many.
+        frame_period_s: time between frames taken (the scanner's frame rate).
+        search_s: the offsets tried lie in [−search_s, +search_s].
+        grid_step_s: the coarse grid's step; tolerance_s: the refinement's.
+        window_px: half-size of the search window for the target around its predicted pixel.
+        min_views: fewest frames with the target found.
+    """
+
+    target_m: tuple[float, float, float] = (0.50, 0.10, 0.119)
+    depth_m: float = Field(default=0.07, gt=0.005, le=0.15)
+    yaw_rad: float = 0.0
+    amplitude_m: float = Field(default=0.008, gt=0.0, le=0.03)
+    period_s: float = Field(default=1.0, gt=0.1, le=20.0)
+    cycles: int = Field(default=2, ge=1, le=50)
+    frame_period_s: float = Field(default=0.033, gt=0.001, le=1.0)
+    search_s: float = Field(default=0.2, gt=0.0, le=2.0)
+    grid_step_s: float = Field(default=0.01, gt=0.0, le=0.5)
+    tolerance_s: float = Field(default=1e-4, gt=0.0, le=0.01)
+    window_px: float = Field(default=80.0, gt=5.0, le=512.0)
+    min_views: int = Field(default=20, ge=5, le=10000)
+
+
+@dataclass(frozen=True)
+class PoseTrack:
+    """Probe poses over time (B): ``times_s`` (N,) increasing and ``poses`` (N, 4, 4).
+
+    :meth:`at` interpolates: translation linearly, rotation along the geodesic (slerp); times
+    outside the track take its first or last pose.
+    """
+
+    times_s: FloatArray
+    poses: FloatArray
+
+    def __post_init__(self) -> None:
+        from scipy.spatial.transform import Rotation, Slerp
+
+        if len(self.times_s) < 2 or np.any(np.diff(self.times_s) <= 0):
+            raise CalibrationError("time-offset calibration: the arm's states must have at "
+                                   "least two increasing times")
+        slerp = Slerp(self.times_s, Rotation.from_matrix(self.poses[:, :3, :3]))
+        object.__setattr__(self, "_slerp", slerp)
+
+    def at(self, times_s: FloatArray) -> FloatArray:
+        """Poses (M, 4, 4) at ``times_s`` (M,)."""
+        t = np.clip(np.asarray(times_s, dtype=float), self.times_s[0], self.times_s[-1])
+        out = np.zeros((len(t), 4, 4))
+        out[:, 3, 3] = 1.0
+        for axis in range(3):
+            out[:, axis, 3] = np.interp(t, self.times_s, self.poses[:, axis, 3])
+        out[:, :3, :3] = self._slerp(t).as_matrix()  # type: ignore[attr-defined]
+        return out
+
+
+@dataclass(frozen=True)
+class TimeOffsetFit:
+    """The result of :func:`estimate_time_offset`.
+
+    Attributes:
+        offset_s: δ, true acquisition time − timestamp (negative: frames are late).
+        rms_before_mm: spread (RMS distance from their centroid) of the lifted target points
+            with δ = 0; rms_after_mm: with the estimated δ.
+        grid_s, grid_cost_mm2: the coarse grid and its costs (mean squared spread, mm²).
+    """
+
+    offset_s: float
+    rms_before_mm: float
+    rms_after_mm: float
+    grid_s: FloatArray
+    grid_cost_mm2: FloatArray
+
+
+def _spread_m2(pixels: FloatArray, poses: FloatArray, spacing_mm: Sequence[float],
+               origin_px: Sequence[float]) -> float:
+    p_u = pixels_to_probe(pixels, spacing_mm, origin_px)
+    p_b = np.einsum("nij,nj->ni", poses[:, :3, :3], p_u) + poses[:, :3, 3]
+    return float(np.mean(np.sum((p_b - p_b.mean(axis=0)) ** 2, axis=1)))
+
+
+def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, track: PoseTrack,
+                         *, spacing_mm: Sequence[float] = (0.2, 0.2),
+                         origin_px: Sequence[float] = (256.0, 0.0), search_s: float = 0.2,
+                         grid_step_s: float = 0.01, tolerance_s: float = 1e-4,
+                         min_views: int = 5) -> TimeOffsetFit:
+    """The offset δ (s) that makes the lifted target points of the frames agree best (see the
+    module docstring).
+
+    Args:
+        frame_times_s: (N,) the frames' timestamps.
+        pixels: (N, 2) the target's pixel (x, y) in each frame.
+        track: the probe poses ``T_B^U`` from the arm (nominal tool) over the motion.
+
+    Raises:
+        CalibrationError: fewer than ``min_views`` frames.
+    """
+    t = np.asarray(frame_times_s, dtype=float)
+    px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+    if len(t) < max(3, min_views) or len(px) != len(t):
+        raise CalibrationError(f"time-offset calibration: {len(t)} frame(s) with the target "
+                               f"found; {max(3, min_views)} needed")
+
+    def cost(delta: float) -> float:
+        return _spread_m2(px, track.at(t + delta), spacing_mm, origin_px)
+
+    grid = np.arange(-search_s, search_s + 0.5 * grid_step_s, grid_step_s)
+    costs = np.array([cost(float(d)) for d in grid])
+    k = int(np.argmin(costs))
+    lo = float(grid[max(k - 1, 0)])
+    hi = float(grid[min(k + 1, len(grid) - 1)])
+    # golden-section search in the bracket around the best grid point
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = lo, hi
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = cost(c), cost(d)
+    while b - a > tolerance_s:
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = cost(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = cost(d)
+    best = 0.5 * (a + b)
+    return TimeOffsetFit(offset_s=best, rms_before_mm=1e3 * math.sqrt(cost(0.0)),
+                         rms_after_mm=1e3 * math.sqrt(cost(best)), grid_s=grid,
+                         grid_cost_mm2=costs * 1e6)
+
+
+def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 80.0,
+                 min_pixels: int = 30) -> FloatArray | None:
+    """The centroid (x, y) of the bright target nearest ``near_px``: within ``window_px``,
+    the pixels brighter than midway between the window's 5th percentile and its maximum
+    (after a 2 px Gaussian blur against speckle), weighted by their brightness above that
+    level; None when fewer than ``min_pixels`` pass."""
+    import cv2
+
+    img = cv2.GaussianBlur(np.asarray(image, dtype=np.float32), (0, 0), 2.0)
+    h, w = img.shape
+    x0, y0 = (float(v) for v in near_px)
+    r = math.ceil(window_px)
+    i0, i1 = max(0, int(y0) - r), min(h, int(y0) + r + 1)
+    j0, j1 = max(0, int(x0) - r), min(w, int(x0) + r + 1)
+    if i0 >= i1 or j0 >= j1:
+        return None
+    win = img[i0:i1, j0:j1]
+    yy, xx = np.mgrid[i0:i1, j0:j1]
+    inside = (xx - x0) ** 2 + (yy - y0) ** 2 <= window_px**2
+    vals = win[inside]
+    lo, hi = float(np.percentile(vals, 5)), float(vals.max())
+    level = 0.5 * (lo + hi)
+    mask = inside & (win > level)
+    if int(mask.sum()) < min_pixels:
+        return None
+    wgt = (win - level)[mask]
+    return np.array([float((xx[mask] * wgt).sum() / wgt.sum()),
+                     float((yy[mask] * wgt).sum() / wgt.sum())])
+
+
+class TimeOffsetCalibrator(Calibrator):
+    """``calibration: time-offset``: the probe moves back and forth over the target (see the
+    module docstring); frames every ``frame_period_s``, the arm's state at every control
+    step. The arm is streamed joint positions (one damped-least-squares IK step per control
+    period towards the moving probe pose), so the probe moves continuously."""
+
+    measures = "time-offset"
+    config: TimeOffsetConfig
+
+    def __init__(self, config: TimeOffsetConfig, context: BuildContext) -> None:
+        super().__init__(config, context)
+
+    def start_pose(self) -> Pose:
+        """The probe pose at the centre of the motion (B): beam down, over the target."""
+        cfg = self.config
+        c, s = math.cos(cfg.yaw_rad), math.sin(cfg.yaw_rad)
+        R = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+        face = np.asarray(cfg.target_m, dtype=float) + np.array([0.0, 0.0, cfg.depth_m])
+        return Pose.from_rt(R, face, parent="B", child="U")
+
+    def calibrate(self, rig: Any, log: logging.Logger) -> CalibrationResult:
+        """Move, record, estimate (see the class docstring).
+
+        Raises:
+            CalibrationError: the probe did not reach the start pose, or fewer than
+                ``min_views`` frames show the target.
+        """
+        from autobiopsy.kinematics import RobotModel
+
+        cfg = self.config
+        arm, ctl, us = rig.one("arm"), rig.one("controller"), rig.one("ultrasound")
+        start = self.start_pose()
+        motion = ctl.move_to(arm, start, contact=True)
+        if motion.skipped or not motion.reached:
+            raise CalibrationError(f"time-offset calibration: the probe did not reach the "
+                                   f"start pose ({motion.note or 'not reached'})")
+        tool = arm.tool
+        model = RobotModel(arm.description)
+        st = arm.state()
+        q = np.asarray(st.q, dtype=float)
+        dt = float(arm.control_period_s)
+        t0 = float(st.time_s)
+        duration = cfg.period_s * cfg.cycles
+        T0 = start.matrix
+        lateral = T0[:3, 0]
+        times, poses = [t0], [tool.probe_pose(st.flange_pose).matrix]
+        frame_times: list[float] = []
+        found: list[FloatArray] = []
+        reasons: list[str] = []
+        next_frame = t0 + cfg.frame_period_s
+        try:
+            steps = round(duration / dt)
+            for k in range(1, steps + 1):
+                phase = 2.0 * math.pi * k * dt / cfg.period_s
+                T = T0.copy()
+                T[:3, 3] = T0[:3, 3] + cfg.amplitude_m * math.sin(phase) * lateral
+                q = model.ik_step(T, q, tool=tool.T_E_U, iterations=1)
+                st = arm.servo_joint_positions(q)
+                times.append(float(st.time_s))
+                poses.append(tool.probe_pose(st.flange_pose).matrix)
+                if st.time_s + 1e-9 >= next_frame:
+                    next_frame += cfg.frame_period_s
+                    frame = us.frame()
+                    pose_now = poses[-1]
+                    near = probe_to_pixels((np.linalg.inv(pose_now)
+                                            @ np.append(cfg.target_m, 1.0))[:3],
+                                           frame.spacing_mm, frame.origin_px)[0]
+                    pixel = target_pixel(frame.image, near, cfg.window_px)
+                    if pixel is None:
+                        reasons.append(f"frame at {frame.timestamp:.3f} s: no target")
+                        continue
+                    frame_times.append(float(frame.timestamp))
+                    found.append(pixel)
+                    spacing, origin = frame.spacing_mm, frame.origin_px
+        finally:
+            arm.stop()
+        if len(found) < cfg.min_views:
+            raise CalibrationError(f"time-offset calibration: {len(found)} frame(s) with the "
+                                   f"target found; {cfg.min_views} needed"
+                                   + (f" ({reasons[0]}, ...)" if reasons else ""))
+        track = PoseTrack(np.asarray(times), np.asarray(poses))
+        fit = estimate_time_offset(frame_times, np.asarray(found), track, spacing_mm=spacing,
+                                   origin_px=origin, search_s=cfg.search_s,
+                                   grid_step_s=cfg.grid_step_s, tolerance_s=cfg.tolerance_s,
+                                   min_views=cfg.min_views)
+        log.info("time offset: %.1f ms (spread %.2f -> %.2f mm over %d frames)",
+                 1e3 * fit.offset_s, fit.rms_before_mm, fit.rms_after_mm, len(found))
+        return CalibrationResult(
+            kind="time-offset", method="time-offset", time_offset_s=fit.offset_s,
+            residual_before={"rms_mm": fit.rms_before_mm},
+            residual_after={"rms_mm": fit.rms_after_mm},
+            views=Views(used=len(found), rejected=len(reasons), reasons=reasons[:20]),
+            extra={"latency_ms": -1e3 * fit.offset_s})
+
+
+def make_time_offset_calibrator(config: TimeOffsetConfig,
+                                context: BuildContext) -> TimeOffsetCalibrator:
+    """Factory of ``calibration: time-offset``."""
+    return TimeOffsetCalibrator(config, context)
+
+
+def time_offset_s(calibration: Any) -> float:
+    """δ of a calibration file's ``time-offset`` result (s), 0 without one."""
+    result = calibration.get("time-offset") if calibration is not None else None
+    if result is None or result.time_offset_s is None:
+        return 0.0
+    return float(result.time_offset_s)
+

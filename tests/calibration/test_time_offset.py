@@ -1,0 +1,64 @@
+"""The time-offset estimate: a fixed target seen from a probe moving back and forth, in frames
+whose image is ``latency`` older than their timestamp; the offset that makes the lifted target
+points agree is −latency within 2 ms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autobiopsy import transforms as tf
+from autobiopsy.errors import CalibrationError
+from autobiopsy.imaging import probe_to_pixels
+from autobiopsy.plugins.calibration.time_offset import PoseTrack, estimate_time_offset
+
+TARGET_B = np.array([0.50, 0.10, 0.12])
+
+
+def _pose(t: float, amplitude_m: float = 0.008, period_s: float = 1.0) -> np.ndarray:
+    """Probe beam down 70 mm above the target, swaying along its image's lateral axis."""
+    x = amplitude_m * np.sin(2 * np.pi * t / period_s)
+    return tf.make(np.diag([1.0, -1.0, -1.0]), TARGET_B + [x, 0.0, 0.07])
+
+
+def _recording(latency_s: float, seed: int, noise_px: float = 0.3
+               ) -> tuple[PoseTrack, np.ndarray, np.ndarray]:
+    """Arm poses every 1 ms over 2 s; a frame every 33 ms stamped t showing the probe at
+    t − latency, its target pixel with noise and a bias that depends on where in the image
+    the target is (a detector's, the same both ways)."""
+    rng = np.random.default_rng(seed)
+    times = np.arange(0.0, 2.0, 1e-3)
+    track = PoseTrack(times, np.stack([_pose(t) for t in times]))
+    stamps = np.arange(0.25, 2.0, 0.033)
+    pixels = []
+    for t in stamps:
+        px = probe_to_pixels(tf.apply(tf.inverse(_pose(t - latency_s)), TARGET_B))[0]
+        bias = np.array([0.4 * np.sin((px[0] - 256.0) / 20.0), 0.0])
+        pixels.append(px + bias + rng.normal(0.0, noise_px, 2))
+    return track, stamps, np.asarray(pixels)
+
+
+@pytest.mark.parametrize(("latency_s", "seed"), [(0.0, 0), (0.03, 1), (0.085, 2)])
+def test_recovers_the_latency_within_2_ms(latency_s: float, seed: int) -> None:
+    track, stamps, pixels = _recording(latency_s, seed)
+    fit = estimate_time_offset(stamps, pixels, track, min_views=20)
+    assert abs(fit.offset_s + latency_s) < 0.002
+    assert fit.rms_after_mm <= fit.rms_before_mm + 1e-9
+    if latency_s > 0.02:
+        assert fit.rms_before_mm > 2.0 * fit.rms_after_mm  # the latency was visible
+
+
+def test_pose_track_interpolates_translation_and_rotation() -> None:
+    times = np.array([0.0, 1.0])
+    poses = np.stack([tf.make(np.eye(3), [0.0, 0.0, 0.0]),
+                      tf.make(tf.rotz(0.4), [1.0, 2.0, 0.0])])
+    mid = PoseTrack(times, poses).at(np.array([0.25, 5.0]))
+    assert mid[0, :3, 3] == pytest.approx([0.25, 0.5, 0.0])
+    assert tf.axis_angle(mid[0, :3, :3])[2] == pytest.approx(0.1)
+    assert mid[1] == pytest.approx(poses[1])  # clamped to the last pose
+
+
+def test_too_few_frames_is_a_calibration_error() -> None:
+    track, stamps, pixels = _recording(0.0, 0)
+    with pytest.raises(CalibrationError, match="4 frame\\(s\\) with the target found; 20"):
+        estimate_time_offset(stamps[:4], pixels[:4], track, min_views=20)
