@@ -29,7 +29,8 @@ def report_command(run_dir: Path) -> None:
 
     err = Console(stderr=True)
     if not run_dir.is_dir():
-        err.print(f"[red]error[/red]: {escape(str(run_dir))}: no such folder", highlight=False)
+        err.print(f"[red]error[/red]: {escape(str(run_dir))}: no such folder", highlight=False,
+                  soft_wrap=True)
         sys.exit(2)
     t0 = time.perf_counter()
     try:

@@ -27,7 +27,8 @@ LAYER_STYLE = {
 
 
 def _two_views(title: str, width_in: float = 10.0) -> tuple[Figure, list[Axes]]:
-    fig = Figure(figsize=(width_in, 4.2), layout="constrained")
+    fig = Figure(figsize=(width_in, 4.2))
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.12, top=0.86, wspace=0.22)
     axes = list(fig.subplots(1, 2))
     fig.suptitle(title)
     return fig, axes
@@ -87,7 +88,8 @@ def contact(end_s: np.ndarray, force_n: np.ndarray, mean_n: np.ndarray, sd_n: np
     """Axial contact force over the scan (newtons against the arm's clock, seconds): the
     force at the end of each motion, its mean ± SD over the motion, and the motions that
     ended out of contact."""
-    fig = Figure(figsize=(10, 3.6), layout="constrained")
+    fig = Figure(figsize=(10, 3.6))
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.14, top=0.9)
     ax = fig.subplots()
     ok = ~skipped
     t, f = end_s[ok], force_n[ok]
@@ -119,7 +121,8 @@ def us_frames(frames: Sequence[tuple[str, np.ndarray, Sequence[Mapping[str, Any]
     n = len(frames)
     cols = min(n, 3)
     rows = (n + cols - 1) // cols
-    fig = Figure(figsize=(3.4 * cols, 3.0 * rows), layout="constrained")
+    fig = Figure(figsize=(3.4 * cols, 3.0 * rows))
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.88, wspace=0.05, hspace=0.15)
     axes = np.atleast_1d(fig.subplots(rows, cols)).ravel()
     for ax, (title, img, dets) in zip(axes, frames, strict=False):
         ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
@@ -172,7 +175,8 @@ def needles(rows: Sequence[Mapping[str, Any]]) -> Figure:
     n = len(rows)
     cols = min(n, 3)
     r = (n + cols - 1) // cols
-    fig = Figure(figsize=(3.6 * cols, 3.0 * r), layout="constrained")
+    fig = Figure(figsize=(3.6 * cols, 3.2 * r))
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.14, top=0.84, wspace=0.4, hspace=0.45)
     axes = np.atleast_1d(fig.subplots(r, cols)).ravel()
     for ax, row in zip(axes, rows, strict=False):
         target = np.asarray(row["target"], dtype=float)

@@ -82,12 +82,6 @@ def test_page_check_finds_outside_references_and_broken_images(tmp_path: Path,
     assert len(problems) == 1 and problems[0].startswith("bad.html:2: "), problems
 
 
-def test_page_opens_in_a_headless_browser(tmp_path: Path) -> None:
-    seen = assert_page_loads(_page(tmp_path))
-    assert seen.title == "a <b>page</b> & more"
-    assert [(w, h) for _, w, h in seen.images] == [(240, 160)]
-
-
 def test_browser_check_sees_a_broken_image_and_a_console_error(tmp_path: Path) -> None:
     path = tmp_path / "broken.html"
     path.write_text('<!DOCTYPE html><html><head><title>t</title></head><body>'

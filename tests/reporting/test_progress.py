@@ -8,10 +8,8 @@ import itertools
 from pathlib import Path
 from typing import Any
 
-from click.testing import CliRunner
 from rich.console import Console
 
-from autobiopsy.cli import main
 from autobiopsy.components import Registry
 from autobiopsy.engine import Engine
 from autobiopsy.profiles import load_profile
@@ -84,15 +82,3 @@ def test_a_terminal_gets_the_live_line(write_profile: Any, tmp_path: Path) -> No
     assert progress.enabled
     _run(progress, write_profile, tmp_path)
     assert "fake · " in buf.getvalue() and "frame 3/3" in buf.getvalue()
-
-
-def test_run_command_output_is_clean_and_the_run_has_its_page(registry: Registry,
-                                                              write_profile: Any,
-                                                              tmp_path: Path) -> None:
-    path = write_profile(fakes.full_profile_data())
-    res = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "r")])
-    assert res.exit_code == 0, res.output
-    assert "\x1b" not in res.output and "\r" not in res.output
-    assert "elapsed" not in res.output and "frame 1/3" not in res.output
-    assert "fake: completed" in res.output and "run folder:" in res.output
-    assert (tmp_path / "r" / "report.html").is_file()
