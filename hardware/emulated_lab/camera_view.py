@@ -3,11 +3,13 @@
 The ``camera_pose`` step moves the probe to ``T_B^C · (T_E^C)⁻¹ · T_E^U`` (nominal tool), so the
 flange goes to ``T_B^E = T_B^C · (T_E^C)⁻¹`` for the view's camera pose ``T_B^C`` and the real
 camera, mounted with the seeded calibration error, sits at ``T_B^E · T_E^C,true``.
-:func:`record_camera_view` renders that ahead, when the world is built: it puts the PyBullet arm
-at the inverse kinematics of ``T_B^E`` (so the arm's own links are where they will be), takes
-one capture with the simulated camera (its depth errors drawn from the world's ``camera``
-stream, as ``camera: pybullet``'s first capture draws them), puts the arm back at home, and
-writes the capture as a one-frameset ``.db3`` that ``camera: realsense`` plays in a loop.
+:func:`record_camera_view` renders that ahead, when the world is built, in a second simulated
+world of the same parameters and seed (so the run's world is not touched: putting its arm
+somewhere and back would draw from its force-noise stream): it puts that PyBullet arm at the
+inverse kinematics of ``T_B^E`` (so the arm's own links are where they will be), takes one
+capture with the simulated camera (its depth errors drawn from the world's ``camera`` stream,
+as ``camera: pybullet``'s first capture draws them), and writes it as a one-frameset ``.db3``
+that ``camera: realsense`` plays in a loop.
 
 Limitation (a fixed capture): the recording is of the pose the arm is *asked* to reach, not of
 the pose it reaches; the difference is the free-space move's residual error (the
@@ -27,6 +29,7 @@ import numpy as np
 from autobiopsy.context import BuildContext
 from autobiopsy.hardware.realsense.recording import record_captures
 from autobiopsy.hardware.sim.camera import SimCameraConfig, SimDepthCamera
+from autobiopsy.hardware.sim.config import WorldConfig
 from autobiopsy.hardware.sim.world import SimWorld
 from autobiopsy.kinematics import RobotModel
 from autobiopsy.model import RGBDCapture
@@ -63,10 +66,12 @@ def capture_at_view(world: SimWorld, view: CameraView,
         world.reset_arm(home)
 
 
-def record_camera_view(world: SimWorld, view: CameraView, path: str | Path,
+def record_camera_view(config: WorldConfig, seed: int, view: CameraView, path: str | Path,
                        settings: SimCameraConfig | None = None,
                        depth_scale_m: float = 1e-4) -> Path:
-    """Write :func:`capture_at_view` as a one-frameset ``.db3`` at ``path`` (depth in
-    ``depth_scale_m`` counts, m); returns ``path``."""
-    return record_captures(path, [capture_at_view(world, view, settings)],
-                           depth_scale_m=depth_scale_m)
+    """Write :func:`capture_at_view` in a new simulated world of ``config`` and ``seed`` as a
+    one-frameset ``.db3`` at ``path`` (depth in ``depth_scale_m`` counts, m); returns
+    ``path``."""
+    with SimWorld(config, seed=seed) as world:
+        capture = capture_at_view(world, view, settings)
+    return record_captures(path, [capture], depth_scale_m=depth_scale_m)

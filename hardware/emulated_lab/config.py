@@ -68,9 +68,9 @@ class PlusEmulatorConfig(Config):
 
     host: str = "127.0.0.1"
     device: str = Field(default="Image_Reference", min_length=1, max_length=20)
-    tick_hz: float = Field(default=100.0, gt=0, le=1000)
+    tick_hz: float = Field(default=50.0, gt=0, le=1000)
     still_s: float = Field(default=0.15, ge=0, le=5)
-    resend_s: float = Field(default=0.05, ge=0, le=5)
+    resend_s: float = Field(default=0.25, ge=0, le=5)
     probe: SimUltrasoundConfig = Field(default_factory=SimUltrasoundConfig)
 
 

@@ -56,7 +56,7 @@ class LabProbeFrames:
 
     def __init__(self, world: SimWorld, lock: Any = None,
                  settings: SimUltrasoundConfig | None = None, still_s: float = 0.15,
-                 resend_s: float = 0.05,
+                 resend_s: float = 0.25,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if still_s < 0 or resend_s < 0:
             raise ValueError(f"still_s and resend_s must be >= 0, got {still_s}, {resend_s}")

@@ -84,10 +84,11 @@ class EmulatedLabWorld(SimWorld):
             max_depth_m=guide_geom.max_depth_m)
         try:
             rs = cfg.realsense
-            if rs.view is not None:  # rendered ahead, with the arm put at the view and back
+            if rs.view is not None:  # rendered ahead, in a copy of this world (no GUI)
                 self._tmp = Path(tempfile.mkdtemp(prefix="autobiopsy-emulated-lab-"))
-                self.recording = record_camera_view(self, rs.view, self._tmp / "camera.db3",
-                                                    rs.camera, rs.depth_scale_m)
+                self.recording = record_camera_view(
+                    cfg.model_copy(update={"gui": False}), self.seed, rs.view,
+                    self._tmp / "camera.db3", rs.camera, rs.depth_scale_m)
             self.lab = EmulatedLab(self, self.mechanics)
             self.kst = KstEmulator(
                 cfg.kst.host, 0, command_period_s=cfg.kst.servo_period_s,

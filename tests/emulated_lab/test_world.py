@@ -12,11 +12,18 @@ from autobiopsy.components import Registry
 from autobiopsy.context import BuildContext
 from autobiopsy.engine.rig import build_rig
 from autobiopsy.errors import ConfigError
+from autobiopsy.hardware.emulated_lab.camera_view import view_flange_pose
+from autobiopsy.hardware.emulated_lab.probe import LabProbeFrames
 from autobiopsy.hardware.emulated_lab.twin import KstTwinArm, KstTwinConfig
 from autobiopsy.hardware.emulated_lab.world import EmulatedLabWorld
+from autobiopsy.hardware.igtl.source import PlusIgtlUltrasound
 from autobiopsy.hardware.kst.arm import KstArm
+from autobiopsy.hardware.realsense.camera import RealSenseCamera
+from autobiopsy.hardware.sim.camera import SimDepthCamera
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
+from autobiopsy.kinematics import RobotModel
 from autobiopsy.profiles import load_profile
+from autobiopsy.transforms import look_at
 
 ROOT = Path(__file__).resolve().parents[2]
 PROFILE = ROOT / "profiles" / "emulated-lab.yaml"
@@ -41,9 +48,84 @@ def test_the_profile_points_the_real_adapters_at_the_worlds_emulators(rig):
     world = rig.world
     assert isinstance(world, EmulatedLabWorld)
     arm, needle = rig.one("arm"), rig.one("needle_driver")
+    us, camera = rig.one("ultrasound"), rig.one("camera")
     assert isinstance(arm, KstArm)
+    assert isinstance(us, PlusIgtlUltrasound) and isinstance(camera, RealSenseCamera)
     assert (arm.config.host, arm.config.port) == world.kst.address
     assert needle.config.port == world.bus.port
+    assert (us.config.host, us.config.port) == (world.plus.host, world.plus.port)
+    assert camera.config.recording == world.recording and world.recording.is_file()
+    assert camera.config.repeat
+
+
+def test_the_worlds_recording_is_taken_from_the_profiles_camera_view():
+    profile = load_profile(PROFILE)
+    assert profile.world.params["realsense"]["view"] == profile.workflow.camera_view.model_dump(
+        mode="json")
+
+
+def test_the_recording_is_what_the_simulated_camera_sees_at_the_camera_view(rig):
+    world, camera = rig.world, rig.one("camera")
+    view = world.config.realsense.view
+    home = np.asarray(world.config.home_q, dtype=float)
+    np.testing.assert_array_equal(world.joint_states()[0], home)  # the rig's arm untouched
+    camera.connect()
+    try:
+        played = camera.capture()
+    finally:
+        camera.close()
+    # the simulated camera at the flange pose the camera_pose step asks for
+    model = RobotModel(world.description)
+    q = model.ik(view_flange_pose(world, view), q0=home)
+    T_B_C = np.asarray(model.fk(q)) @ world.tool.T_E_C.matrix
+    np.testing.assert_allclose(T_B_C, look_at(view.position_m, view.look_at_m, view.right_m),
+                               atol=1e-5)
+    # in a world like the rig's (the rig's own is not moved: that would draw force noise)
+    with SimWorld(world.config.model_copy(update={"gui": False}), seed=world.seed) as other:
+        sim = SimDepthCamera(world.config.realsense.camera, BuildContext(slot="camera",
+                                                                         world=other))
+        other.reset_arm(q)
+        sim.connect()
+        direct = sim.capture()
+        sim.close()
+    np.testing.assert_array_equal(played.rgb, direct.rgb)
+    step = world.config.realsense.depth_scale_m
+    assert np.abs(played.depth - direct.depth).max() <= step / 2 + 1e-6
+    np.testing.assert_allclose(played.intrinsics, direct.intrinsics, atol=1e-4)
+
+
+def test_probe_frames_are_rendered_once_the_world_stands_still(rig):
+    world = rig.world
+    now = [0.0]
+    frames = LabProbeFrames(world, world.lab.lock, still_s=0.15, resend_s=0.05,
+                            clock=lambda: now[0])
+    try:
+        assert frames() is None  # a state not seen before
+        now[0] = 0.1
+        assert frames() is None  # not still long enough
+        now[0] = 0.2
+        first = frames()
+        assert first is not None and frames.renders == 1
+        now[0] = 0.22
+        assert frames() is None  # sent 20 ms ago
+        now[0] = 0.3
+        assert frames() is first and frames.renders == 1  # the same instant, sent again
+        world.lab.advance(0.01)  # the world moves: nothing until it is still again
+        now[0] = 0.4
+        assert frames() is None
+        now[0] = 0.6
+        moved = frames()
+        assert moved is not None and frames.renders == 2
+    finally:
+        frames.close()
+    # the same instant renders the same image whatever was rendered before (noise keyed by
+    # the instant): a fresh source at this state
+    again = LabProbeFrames(world, world.lab.lock, still_s=0.0, clock=lambda: 0.0)
+    try:
+        assert again() is None
+        np.testing.assert_array_equal(again(), moved)
+    finally:
+        again.close()
 
 
 def test_kst_setpoints_move_the_simulated_iiwa_and_its_force_is_reported(rig):
