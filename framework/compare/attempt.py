@@ -24,6 +24,9 @@ from typing import Any
 from autobiopsy.compare.plan import ATTEMPT_FILE, AttemptSpec, attempt_overrides, read_outcome
 from autobiopsy.hookspecs import hookimpl
 
+RUN_REPORT_PLUGIN = "report"
+"""The entry point of the observer writing each run's ``report.html``
+(:mod:`autobiopsy.reporting.plugin`), left out of an attempt unless asked."""
 LOCK = ".lock"
 """The engine's run-folder lock (:data:`autobiopsy.engine.recorder.LOCK`; that module imports
 OpenCV, so the name is repeated here)."""
@@ -133,11 +136,16 @@ def run_attempt(spec_json: dict[str, Any]) -> dict[str, Any]:
 
         registry = default_registry()
         prof = load_profile(spec.profile, registry, overrides=attempt_overrides(spec))
+        page = None if spec.run_report else registry.pm.get_plugin(RUN_REPORT_PLUGIN)
+        if page is not None:
+            registry.pm.unregister(name=RUN_REPORT_PLUGIN)
         registry.pm.register(trace, name=f"compare-force-trace-{id(trace)}")
         try:
             report = Engine(prof, out_dir=run_dir, registry=registry).run()
         finally:
             registry.pm.unregister(trace)
+            if page is not None:
+                registry.pm.register(page, name=RUN_REPORT_PLUGIN)
         outcome.update(status=report.status, failed_step=report.failed_step,
                        error_type=report.error_type, error=report.error)
     except Exception as exc:

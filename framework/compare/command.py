@@ -36,9 +36,11 @@ EXAMPLE = ("autobiopsy compare profiles/sim-position.yaml profiles/sim-impedance
               help="Run seed of attempt 0.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override a key of every profile (repeatable), as autobiopsy run --set.")
+@click.option("--run-reports", is_flag=True,
+              help="Also write each attempt's report.html (several seconds per attempt).")
 def compare(profiles: tuple[str, ...], attempts: int, out_dir: str | None, workers: int,
             executor: str, address: str | None, phantoms: int | None, seed_base: int,
-            sets: tuple[str, ...]) -> None:
+            sets: tuple[str, ...], run_reports: bool) -> None:
     """Run PROFILE... the same ATTEMPTS times each and compare them like the paper's Table I:
     summary.json, table.md, attempts.csv, errors.png, force.png and compare.html in --out."""
     from autobiopsy.compare.plan import CompareOptions, folder_name
@@ -49,7 +51,8 @@ def compare(profiles: tuple[str, ...], attempts: int, out_dir: str | None, worke
     folder = Path(out_dir) if out_dir is not None else Path("runs") / (
         "compare-" + "-vs-".join(folder_name(Path(p).stem) for p in profiles))[:120]
     options = CompareOptions(profiles=profiles, attempts=attempts, out_dir=folder,
-                             phantoms=phantoms, seed_base=seed_base, sets=sets)
+                             phantoms=phantoms, seed_base=seed_base, sets=sets,
+                             run_reports=run_reports)
     bar = _Bar(out)
     try:
         result = run_compare(options, workers=workers, executor=executor,  # type: ignore[arg-type]

@@ -36,6 +36,8 @@ class AttemptSpec:
         phantom_seed: ``world.params.phantom_seed``, or None for the profile's own phantom.
         sets: ``dotted.key=VALUE`` overrides applied to every attempt (``--set``).
         run_dir: the run folder.
+        run_report: also write the run's own ``report.html`` (the built-in ``report``
+            observer; several seconds per attempt, so off unless asked).
     """
 
     profile: str
@@ -45,6 +47,7 @@ class AttemptSpec:
     phantom_seed: int | None
     sets: tuple[str, ...]
     run_dir: str
+    run_report: bool = False
 
     def as_json(self) -> dict[str, Any]:
         """Plain data (for a worker process, a Ray task or ``attempt.json``)."""
@@ -69,6 +72,7 @@ class CompareOptions:
         phantoms: randomised phantoms to cycle through (None: the profiles' own phantom).
         seed_base: the run seed of attempt 0.
         sets: ``dotted.key=VALUE`` overrides for every attempt.
+        run_reports: each attempt also writes its ``report.html``.
     """
 
     profiles: tuple[str, ...]
@@ -77,6 +81,7 @@ class CompareOptions:
     phantoms: int | None = None
     seed_base: int = 0
     sets: tuple[str, ...] = field(default_factory=tuple)
+    run_reports: bool = False
 
 
 def attempt_overrides(spec: AttemptSpec) -> list[Any]:
@@ -147,7 +152,8 @@ def plan_attempts(options: CompareOptions) -> list[AttemptSpec]:
         AttemptSpec(profile=path, name=name, index=i, seed=options.seed_base + i,
                     phantom_seed=None if options.phantoms is None else i % options.phantoms,
                     sets=tuple(options.sets),
-                    run_dir=str(root / folder_name(name) / str(i)))
+                    run_dir=str(root / folder_name(name) / str(i)),
+                    run_report=options.run_reports)
         for i in range(options.attempts) for path, name in resolved
     ]
 
