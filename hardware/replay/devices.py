@@ -75,10 +75,14 @@ class ReplayUltrasound(_SessionUser, UltrasoundSource):
         if self.config.path is None:
             raise ProtocolError("params.path is not set: the replay ultrasound needs a "
                                 "--record run folder", device=self.name)
-        frames = self.session.frames  # read now: a damaged file fails the connect step
-        if not len(frames):
-            raise ProtocolError(f"{self.session.folder}: the recording holds no ultrasound "
-                                "frame", device=self.name)
+        try:
+            frames = self.session.frames  # read now: a damaged file fails the connect step
+            if not len(frames):
+                raise ProtocolError(f"{self.session.folder}: the recording holds no "
+                                    "ultrasound frame", device=self.name)
+        except BaseException:
+            self._drop_session()
+            raise
         self.next_frame = 0
 
     def _close(self) -> None:
