@@ -84,4 +84,23 @@ def apply(rig: Any, calibration: CalibrationFile | None) -> None:
                  else calibrated_tool(nominal_tool(arm), calibration))
 
 
-__all__ = ["apply", "calibrated_tool", "nominal_tool", "use_tool"]
+def guide_offset_rad(calibration: CalibrationFile | None) -> float:
+    """The needle guide's systematic offset (true − commanded angle, rad) of ``calibration``'s
+    ``guide`` result, 0 without one: the engine commands ``planned − offset``."""
+    result = calibration.get("guide") if calibration is not None else None
+    if result is None or result.guide is None:
+        return 0.0
+    return float(result.guide.offset_rad)
+
+
+def time_offset_s(calibration: CalibrationFile | None) -> float:
+    """``calibration``'s ``time-offset`` result δ (a frame's true acquisition time − its
+    timestamp, s), 0 without one."""
+    result = calibration.get("time-offset") if calibration is not None else None
+    if result is None or result.time_offset_s is None:
+        return 0.0
+    return float(result.time_offset_s)
+
+
+__all__ = ["apply", "calibrated_tool", "guide_offset_rad", "nominal_tool", "time_offset_s",
+           "use_tool"]

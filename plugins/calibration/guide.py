@@ -403,15 +403,6 @@ def fit_guide(angles_rad: Sequence[float], entry_px: Sequence[float],
         rms_after_px=rms(x - pred_after))
 
 
-def guide_offset_rad(calibration: Any) -> float:
-    """The guide offset (true − commanded, rad) of a calibration file's ``guide`` result, 0
-    without one."""
-    result = calibration.get("guide") if calibration is not None else None
-    if result is None or result.guide is None:
-        return 0.0
-    return float(result.guide.offset_rad)
-
-
 class GuideCalibrator(Calibrator):
     """``calibration: guide``: the paper's guide sweep on the rig (see the module docstring).
 

@@ -313,11 +313,3 @@ def make_time_offset_calibrator(config: TimeOffsetConfig,
     """Factory of ``calibration: time-offset``."""
     return TimeOffsetCalibrator(config, context)
 
-
-def time_offset_s(calibration: Any) -> float:
-    """δ of a calibration file's ``time-offset`` result (s), 0 without one."""
-    result = calibration.get("time-offset") if calibration is not None else None
-    if result is None or result.time_offset_s is None:
-        return 0.0
-    return float(result.time_offset_s)
-

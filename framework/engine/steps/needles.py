@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from autobiopsy.calibration.apply import guide_offset_rad
 from autobiopsy.devices import takes_wait
 from autobiopsy.engine.steps.base import Step, StepContext, StepSkipped
 from autobiopsy.engine.steps.preflight import check_probe_pose
@@ -91,7 +92,9 @@ class Needles(Step):
         confirmed_mm = self.confirm(ctx, lesion, plan.target)
         # the controller keeps holding the probe while the needle moves (takes_wait)
         hold = {"wait": lambda dt: ctl.hold(arm, dt)} if takes_wait(needle.insert) else {}
-        needle.set_angle(plan.angle_rad, **hold)
+        # the guide's calibrated offset (true − commanded): command the angle that gives the plan's
+        needle.set_angle(plan.angle_rad - guide_offset_rad(getattr(rig, "calibration", None)),
+                         **hold)
         ctx.data["needle_inserted"] = True
         st = needle.insert(plan.depth_m, **hold)
         t_end = ctx.device_time() or t_start

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from autobiopsy.calibration.apply import time_offset_s
 from autobiopsy.engine.steps.base import Step, StepContext
 from autobiopsy.imaging import detections_to_points
 from autobiopsy.model import ContactSummary, MotionResult, UltrasoundFrame
@@ -15,8 +16,17 @@ from autobiopsy.model import ContactSummary, MotionResult, UltrasoundFrame
 def acquire(ctx: StepContext, index: int) -> tuple[UltrasoundFrame, Any]:
     """One US frame stamped with the probe pose from the arm's kinematics and the nominal
     tool (``T_B^U = T_B^E · T_E^U``), its index, and contact (the device's, else the arm's).
-    Returns the frame and the arm state read with it."""
+    Returns the frame and the arm state read with it.
+
+    With a calibrated time offset δ < 0 (frames show the probe −δ before their timestamp,
+    ``rig.calibration``), the controller first holds the probe for −δ, so the frame paired
+    with the arm's state now was taken at that state (the probe stands still at a scan pose;
+    a frame taken on arrival would show it still arriving)."""
     arm, us = ctx.rig.one("arm"), ctx.rig.one("ultrasound")
+    lag = -time_offset_s(getattr(ctx.rig, "calibration", None))
+    ctl = ctx.rig.get("controller")
+    if lag > 0 and ctl is not None:
+        ctl.hold(arm, lag)
     frame = us.frame()
     st = arm.state()
     stamped = type(frame).model_validate({
