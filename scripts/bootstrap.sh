@@ -41,7 +41,7 @@ fi
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANT" ]; then
   echo "autobiopsy: installing dependencies into .venv (first run takes a minute or two)" >&2
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
-  "$VENV/bin/python" -m pip install -q -c "$ROOT/constraints.txt" -e "$ROOT[dev,hardware]" \
+  "$VENV/bin/python" -m pip install -q -c "$ROOT/constraints.txt" -e "$ROOT[dev,hardware,ray]" \
     -e "$ROOT/docs/examples/autobiopsy-example-plugin"
   echo "$WANT" > "$STAMP"
 fi
