@@ -137,7 +137,7 @@ class NeedleLine:
 
     def angle_rad(self, spacing_mm: Sequence[float] = (0.2, 0.2)) -> float:
         """The needle's in-plane angle from the beam axis z_U towards +x_U, radians (the
-        guide's convention), from the line's direction and the pixel spacing."""
+        guide's convention), from the straight fit's direction and the pixel spacing."""
         sx, sy = (float(v) for v in spacing_mm)
         return math.atan2(float(self.direction[0]) * sx, float(self.direction[1]) * sy)
 
@@ -312,28 +312,24 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
         t = t[(t >= tt[0] - 5.0) & (t <= tt[-1] + 5.0)] if len(tt) > 10 else t
         if abs(shift) < 0.01 and abs(slope) < 1e-4:
             break
-    c0, c1 = 0.0, 0.0
-    t_range = (float(t[0]), float(t[-1]))
+    # the bend, for display: a quadratic in the settled line's frame over the same span (its
+    # tangent near the skin did not measure the angle better than the straight fit)
+    quad = np.polyfit(tt[keep], u[keep], 2) if keep.sum() >= 10 else np.zeros(3)
+    c2, c1, c0 = (float(v) for v in quad)
+    t_range = (float(tt[0]), float(tt[-1]))
     return NeedleLine(point=np.asarray(point, dtype=float),
-                      direction=np.asarray(direction, dtype=float), coefficients=(c0, c1, 0.0),
+                      direction=np.asarray(direction, dtype=float), coefficients=(c0, c1, c2),
                       t_range=t_range, samples=samples, rms_px=rms)
 
 
 def entry_pixel(line: NeedleLine, origin_px: Sequence[float] = (256.0, 0.0)) -> float:
-    """The column at which the needle's centre line, extended beyond where it is seen,
+    """The column at which the needle's straight fit, extended beyond where it is seen,
     crosses the entry row ``y = origin_px[1]`` (see the module docstring)."""
     row = float(origin_px[1])
     if abs(float(line.direction[1])) < 1e-6:
         raise CalibrationError("the needle runs along the image rows; no entry pixel")
     t = (row - float(line.point[1])) / float(line.direction[1])
-    for _ in range(6):  # Newton on y(t) = row along the curve
-        y = float(line.at(t)[1])
-        h = 1e-3
-        dy = (float(line.at(t + h)[1]) - y) / h
-        if abs(dy) < 1e-9:
-            break
-        t -= (y - row) / dy
-    return float(line.at(t)[0])
+    return float(line.point[0] + t * line.direction[0])
 
 
 @dataclass(frozen=True)
@@ -461,8 +457,9 @@ class GuideCalibrator(Calibrator):
                 angles.append(angle)
                 entries.append(entry_pixel(line, frame.origin_px))
                 seen.append(line.angle_rad(frame.spacing_mm))
-                log.info("guide: %.1f° -> entry pixel %.2f (%d px, line rms %.2f px)",
-                         math.degrees(angle), entries[-1], line.pixels, line.rms_px)
+                log.info("guide: %.1f° -> entry pixel %.2f, needle at %.2f° (%d samples, "
+                         "rms %.2f px)", math.degrees(angle), entries[-1],
+                         math.degrees(seen[-1]), line.samples, line.rms_px)
         finally:
             needle.retract(**hold)
             arm.stop()
