@@ -209,7 +209,7 @@ class Engine:
         self.report.steps.append(record)
         self._save()
         t_dev = self._device_time()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         log.info("step %s", step)
         try:
             record.summary = finite_json(fn() or {})
@@ -230,6 +230,7 @@ class Engine:
             raise
         finally:
             record.wall_s = time.perf_counter() - t0
+            record.cpu_s = time.process_time() - c0
             t_end = self._device_time()
             if t_dev is not None and t_end is not None:
                 record.device_s = t_end - t_dev

@@ -23,6 +23,8 @@ class StepRecord(BaseModel):
             skipped or interrupted.
         started_at: wall-clock start, seconds since the run began.
         wall_s: wall-clock duration, seconds.
+        cpu_s: CPU time (user + system, all threads of the process) the step took, seconds;
+            unlike ``wall_s`` it does not grow when other processes load the machine.
         device_s: duration on the arm's clock (simulated time in simulation), seconds.
         summary: small JSON-able facts about the result (counts, errors, file names).
         error_type, error: the exception's class name and message when it failed.
@@ -34,6 +36,7 @@ class StepRecord(BaseModel):
     status: StepStatus = "ok"
     started_at: float = 0.0
     wall_s: float = 0.0
+    cpu_s: float | None = None
     device_s: float | None = None
     summary: dict[str, Any] = Field(default_factory=dict)
     error_type: str | None = None
