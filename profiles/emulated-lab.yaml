@@ -36,8 +36,8 @@ devices:
       port: world            # the emulated bus's pty, servo IDs and mechanics
       angle_speed_rad_s: 1.0       # the simulated guide's speeds, for like-for-like runs
       insertion_speed_m_s: 0.01
-      reply_margin_s: 5.0    # each reply steps the world, sharing the GIL with the SDK's busy
-                             # reads and the OpenIGTLink threads (a loaded machine: seconds)
+      reply_margin_s: 2.0    # each reply steps the world, sharing the GIL with the SDK's busy
+                             # reads and the OpenIGTLink threads (the adapter's largest margin)
       move_timeout_s: 600    # wall clock: every bus packet steps the world's physics, so a
                              # move takes longer than its bus time (≈ 5× on a loaded machine)
   ultrasound:

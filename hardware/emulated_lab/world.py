@@ -24,6 +24,7 @@ IMAGE device name, and the recording's looped playback.
 from __future__ import annotations
 
 import contextlib
+import logging
 import shutil
 import tempfile
 from pathlib import Path
@@ -48,6 +49,8 @@ from autobiopsy.hardware.emulated_lab.probe import LabProbeFrames
 from autobiopsy.hardware.igtl.emulator import IgtlImageServer
 from autobiopsy.hardware.kst.emulator import KstEmulator
 from autobiopsy.hardware.sim.world import SimWorld
+
+log = logging.getLogger("autobiopsy.hardware.emulated_lab")
 
 __all__ = ["EmulatedLabConfig", "EmulatedLabWorld", "GuideConfig", "KstEmulatorConfig",
            "PlusEmulatorConfig", "RealSenseRecordingConfig"]
@@ -149,6 +152,9 @@ class EmulatedLabWorld(SimWorld):
                 "realsense": str(self.recording or "")}
 
     def _stop_emulators(self) -> None:
+        if self.probe_frames is not None:
+            log.info("emulated PLUS server: %d frames rendered, %d sent",
+                     self.probe_frames.renders, self.probe_frames.sent)
         if self.plus is not None:
             with contextlib.suppress(Exception):
                 self.plus.stop()
