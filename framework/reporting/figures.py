@@ -21,9 +21,10 @@ VIEWS = (("top", 0, 1, "x (mm)", "y (mm)"), ("side", 0, 2, "x (mm)", "z (mm)"))
 LAYER_STYLE = {
     "cloud": dict(s=1.0, c="0.6", alpha=0.35, label="camera cloud"),
     "atlas_skin": dict(s=1.0, c="tab:blue", alpha=0.25, label="atlas skin (registered)"),
-    "atlas_organ": dict(s=1.5, c="tab:red", alpha=0.5, label="atlas organ (registered)"),
-    "roi": dict(s=2.0, c="tab:green", alpha=0.7, label="ROI (skin over the organ)"),
+    "roi": dict(s=2.0, c="tab:green", alpha=0.35, label="ROI (skin over the organ)"),
+    "atlas_organ": dict(s=4.0, c="tab:red", alpha=0.6, label="atlas organ (registered)"),
 }
+"""Drawn in this order (the organ last: from above it lies under the ROI)."""
 
 
 def _two_views(title: str, width_in: float = 10.0) -> tuple[Figure, list[Axes]]:
@@ -143,8 +144,8 @@ def clusters(points: np.ndarray, labels: np.ndarray | None,
              centroids: Mapping[int, np.ndarray]) -> Figure:
     """Target points (B, metres) coloured by cluster (grey: noise or unlabelled) with each
     lesion's centroid and label; top and side views."""
-    fig, axes = _two_views(f"Lesion clusters: {len(centroids)} from {len(points)} points "
-                           "(shown)")
+    fig, axes = _two_views(f"Lesion clusters: {len(centroids)} ({len(points)} clustered "
+                           "points shown)")
     for ax, view in zip(axes, VIEWS, strict=True):
         _, i, j, _, _ = view
         if labels is None:
