@@ -125,7 +125,7 @@ def read_json_lines(path: Path) -> Iterator[tuple[int, dict[str, Any]]]:
 
 # --- arm states -----------------------------------------------------------------------------
 def _floats(a: Any) -> list[Any]:
-    return np.asarray(a, dtype=np.float64).tolist()  # type: ignore[no-any-return]
+    return np.asarray(a, dtype=np.float64).tolist()
 
 
 def arm_state_to_json(state: ArmState, *, event: str, index: int) -> dict[str, Any]:

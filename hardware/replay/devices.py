@@ -16,9 +16,10 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+from pydantic import BaseModel
 
 from autobiopsy.context import BuildContext
 from autobiopsy.devices import (
@@ -44,15 +45,21 @@ class _SessionUser:
     """Opens the session on first use: the one at ``config.path``, or (path None) the one the
     replay ultrasound opened (the devices connect in kind order, the arm before it)."""
 
-    config: ReplayConfig
+    config: BaseModel
     name: str
     _session: sessions.ReplaySession | None = None
 
     @property
+    def replay_path(self) -> str | None:
+        """``params.path``: the recording this device plays (None: the ultrasound's)."""
+        return cast(ReplayConfig, self.config).path
+
+    @property
     def session(self) -> sessions.ReplaySession:
+        """The recording being played (opened on first use)."""
         if self._session is None:
-            self._session = (sessions.open_session(self.config.path)
-                             if self.config.path is not None
+            path = self.replay_path
+            self._session = (sessions.open_session(path) if path is not None
                              else sessions.current_session(self.name))
         return self._session
 
@@ -72,7 +79,7 @@ class ReplayUltrasound(_SessionUser, UltrasoundSource):
         self.next_frame = 0
 
     def _connect(self) -> None:
-        if self.config.path is None:
+        if self.replay_path is None:
             raise ProtocolError("params.path is not set: the replay ultrasound needs a "
                                 "--record run folder", device=self.name)
         try:
@@ -191,7 +198,7 @@ class ReplayArm(_SessionUser, Arm):
     @property
     def control_period_s(self) -> float:
         """One servo call, seconds (``params.control_period_s``)."""
-        return float(self.config.control_period_s)  # type: ignore[attr-defined]
+        return float(cast(ReplayArmConfig, self.config).control_period_s)
 
     def state(self) -> ArmState:
         """The state recorded with the event at the cursor, exactly; after servo calls since
