@@ -38,9 +38,12 @@ EXAMPLE = ("autobiopsy compare profiles/sim-position.yaml profiles/sim-impedance
               help="Override a key of every profile (repeatable), as autobiopsy run --set.")
 @click.option("--run-reports", is_flag=True,
               help="Also write each attempt's report.html (several seconds per attempt).")
+@click.option("--report-only", is_flag=True,
+              help="Run nothing: write the outputs from the attempts ended so far (also "
+                   "while another compare runs into --out).")
 def compare(profiles: tuple[str, ...], attempts: int, out_dir: str | None, workers: int,
             executor: str, address: str | None, phantoms: int | None, seed_base: int,
-            sets: tuple[str, ...], run_reports: bool) -> None:
+            sets: tuple[str, ...], run_reports: bool, report_only: bool) -> None:
     """Run PROFILE... the same ATTEMPTS times each and compare them like the paper's Table I:
     summary.json, table.md, attempts.csv, errors.png, force.png and compare.html in --out."""
     from autobiopsy.compare.plan import CompareOptions, folder_name
@@ -56,7 +59,8 @@ def compare(profiles: tuple[str, ...], attempts: int, out_dir: str | None, worke
     bar = _Bar(out)
     try:
         result = run_compare(options, workers=workers, executor=executor,  # type: ignore[arg-type]
-                             address=address, progress=bar.advance, on_plan=bar.start)
+                             address=address, progress=bar.advance, on_plan=bar.start,
+                             report_only=report_only)
     except Interrupted as exc:
         bar.stop()
         err.print(f"[red]interrupted[/red]: {escape(str(exc))}")
@@ -78,7 +82,7 @@ def compare(profiles: tuple[str, ...], attempts: int, out_dir: str | None, worke
     _print_summary(out, result.summary)
     out.print(f"{result.ran} attempt(s) run, {result.skipped} already ended; outputs in "
               f"{folder}: {', '.join(p.name for p in result.outputs.values())}")
-    if any(p["attempts_not_run"] for p in result.summary["profiles"]):
+    if not report_only and any(p["attempts_not_run"] for p in result.summary["profiles"]):
         sys.exit(1)
 
 

@@ -71,7 +71,7 @@ def _plan_record(options: CompareOptions, plan: list[AttemptSpec]) -> dict[str, 
             "seed_base": options.seed_base, "attempts": options.attempts}
 
 
-def _check_plan(out_dir: Path, record: dict[str, Any]) -> None:
+def _check_plan(out_dir: Path, record: dict[str, Any], write: bool = True) -> None:
     """Refuse a folder holding a comparison of other profiles, overrides, phantoms or
     seeds (more or fewer attempts are fine); then record this one."""
     path = out_dir / PLAN_FILE
@@ -87,15 +87,14 @@ def _check_plan(out_dir: Path, record: dict[str, Any]) -> None:
                 raise ConfigError([f"--out {out_dir}: holds a comparison with other "
                                    f"{', '.join(differ)} ({PLAN_FILE}); choose another "
                                    "folder or repeat its parameters"])
-    tmp = path.with_name(PLAN_FILE + ".tmp")
-    tmp.write_text(json.dumps(record, indent=2), encoding="utf-8")
-    os.replace(tmp, path)
+    if write:
+        _write(path, json.dumps(record, indent=2))
 
 
 def compare(options: CompareOptions, workers: int = 1, executor: Executor = "local",
             address: str | None = None, progress: Progress | None = None,
             on_plan: Callable[[int, int], None] | None = None,
-            ray_num_cpus: int | None = None) -> CompareResult:
+            ray_num_cpus: int | None = None, report_only: bool = False) -> CompareResult:
     """Run every attempt of ``options`` that has not ended yet, then write the outputs.
 
     Args:
@@ -106,6 +105,9 @@ def compare(options: CompareOptions, workers: int = 1, executor: Executor = "loc
         progress: called with each attempt's outcome as it ends.
         on_plan: called once with (attempts to run, attempts already ended).
         ray_num_cpus: CPUs of a local Ray started for the call (default all).
+        report_only: run nothing; write the outputs from the attempts ended so far (the
+            others count as not run). Takes no lock, so it can look at a comparison that
+            another process is running.
 
     Raises:
         ConfigError: invalid input (one line per problem) or a folder that cannot be used.
@@ -123,6 +125,13 @@ def compare(options: CompareOptions, workers: int = 1, executor: Executor = "loc
         raise ConfigError(["--address: only with --executor ray"])
     plan = plan_attempts(options)
     out_dir = options.out_dir
+    if report_only:
+        if not (out_dir / PLAN_FILE).exists():
+            raise ConfigError([f"--out {out_dir}: holds no comparison ({PLAN_FILE}) to report"])
+        _check_plan(out_dir, _plan_record(options, plan), write=False)
+        summary, outputs = write_outputs(options, plan)
+        return CompareResult(summary, ran=0, skipped=len(plan) - len(pending(plan)),
+                             outputs=outputs)
     with _locked(out_dir):
         _check_plan(out_dir, _plan_record(options, plan))
         todo = pending(plan)

@@ -111,3 +111,17 @@ def test_an_interrupted_attempt_stops_the_comparison_and_is_redone(
     fine = fake_profiles(tmp_path)  # the same names, now without the interruption
     res = compare(options(fine, out, attempts=2))
     assert (res.ran, res.skipped) == (3, 1)
+
+
+def test_report_only_runs_nothing_and_counts_what_is_missing(registry: Registry,
+                                                              tmp_path: Path) -> None:
+    profiles, out = fake_profiles(tmp_path), tmp_path / "cmp"
+    compare(options(profiles, out, attempts=1))
+    fakes.JOURNAL.clear()
+    res = compare(options(profiles, out, attempts=2), report_only=True)
+    assert fakes.JOURNAL == [] and res.ran == 0
+    assert [(p["attempts_ended"], p["attempts_not_run"]) for p in res.summary["profiles"]] \
+        == [(1, 1), (1, 1)]
+    assert "| attempts ended / failed / not run | 1 / 0 / 1 | 1 / 0 / 1 |" in \
+        (out / "table.md").read_text()
+    assert not (out / "attempts" / "fake-a" / "1").exists()
