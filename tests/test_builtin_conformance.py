@@ -16,6 +16,7 @@ from tests.dynamixel.emulated import emulated_guide_params
 from tests.igtl.emulated import emulated_us_params
 from tests.kst.emulated import emulated_kst_params
 from tests.realsense.emulated import recorded_camera_params
+from tests.replay.recorded import recorded_params
 
 _REG = Registry()
 BUILTINS = [(c.spec.kind, c.spec.name) for c in _REG.components()
@@ -58,6 +59,8 @@ EMULATED: dict[tuple[str, str], Callable[[], AbstractContextManager[dict[str, An
     ("arm", "kst-iiwa"): emulated_kst_params,
     ("ultrasound", "plus-igtl"): emulated_us_params,
     ("camera", "realsense"): recorded_camera_params,
+    **{(kind, "replay"): recorded_params  # a small --record recording
+       for kind in ("arm", "camera", "ultrasound", "needle_driver")},
 }
 
 

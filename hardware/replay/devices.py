@@ -9,9 +9,9 @@
   joint position set-points and "completes" every move by following the recording (the state
   does not follow the commands; each servo call moves the clock on by one period). Its tool
   model is the recorded one, its kinematics the iiwa 7 R800 URDF generated for that tool.
-- ``needle_driver: replay`` keeps a guide angle in memory and refuses to insert
-  (:class:`~autobiopsy.errors.DeviceFault`): a recording holds no tissue to insert into, so
-  ``profiles/replay.yaml`` stops after the export step.
+- ``needle_driver: replay`` moves its joints in memory only: a recording holds no tissue to
+  insert into, and ``profiles/replay.yaml`` stops the workflow after the export step (before
+  any needle is planned or inserted).
 """
 
 from __future__ import annotations
@@ -39,6 +39,9 @@ from autobiopsy.model import RGBDCapture, UltrasoundFrame
 from autobiopsy.tool import ToolModel
 
 __all__ = ["ReplayArm", "ReplayCamera", "ReplayNeedleDriver", "ReplayUltrasound"]
+
+#: The needle guide's travel, metres.
+MAX_GUIDE_DEPTH_M = 0.1
 
 
 class _SessionUser:
@@ -229,8 +232,8 @@ class ReplayArm(_SessionUser, Arm):
 
 
 class ReplayNeedleDriver(_SessionUser, NeedleDriver):
-    """A guide that homes and turns in memory and refuses to insert (nothing to insert into
-    offline)."""
+    """A guide whose joints move in memory only: nothing is inserted into anything offline
+    (``profiles/replay.yaml`` stops the workflow after the export step)."""
 
     capabilities = frozenset()
 
@@ -257,22 +260,27 @@ class ReplayNeedleDriver(_SessionUser, NeedleDriver):
         return self._state
 
     def insert(self, depth_m: float) -> NeedleState:
-        """Refused: a replay has no tissue to insert into.
+        """Set the insertion depth (in memory), metres.
 
         Raises:
-            DeviceFault: always.
+            DeviceFault: a depth outside the guide's 0–0.1 m travel.
         """
-        raise DeviceFault("a replay does not insert the needle (the recording holds no "
-                          "tissue); stop the workflow before the needles step "
-                          "(workflow.stop_after: export)", device=self.name)
+        self._require_connected()
+        if not 0.0 <= depth_m <= MAX_GUIDE_DEPTH_M:
+            raise DeviceFault(f"insertion depth {depth_m} m outside the guide's 0-"
+                              f"{MAX_GUIDE_DEPTH_M} m travel", device=self.name)
+        self._state = self._state.model_copy(update={"depth_m": float(depth_m)})
+        return self._state
 
     def retract(self) -> NeedleState:
-        """Depth 0 (it never left it)."""
+        """Depth 0 (in memory)."""
         self._require_connected()
+        self._state = self._state.model_copy(update={"depth_m": 0.0})
         return self._state
 
     def state(self) -> NeedleState:
         """The in-memory joint state."""
+        self._require_connected()
         return self._state
 
     def stop(self) -> None:

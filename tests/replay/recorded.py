@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -13,6 +17,7 @@ from autobiopsy.hardware.recording.recorder import StreamRecorder
 from autobiopsy.model import Atlas, PointCloud, Pose, RGBDCapture, SurfaceMesh, UltrasoundFrame
 from autobiopsy.tool import ToolModel
 
+ROOT = Path(__file__).resolve().parents[2]
 TOOL = ToolModel(T_E_U=Pose(matrix=tf.make(tf.rotz(np.pi), [0.0, 0.01, 0.2]), parent="E",
                             child="U"))
 
@@ -66,3 +71,16 @@ def record(run_dir: Path, n_frames: int = 3, *, finish: bool = True,
         rec.autobiopsy_run_finished(report=SimpleNamespace(status=status),  # type: ignore[arg-type]
                                     run_dir=str(run_dir))
     return {"capture": cap, "frames": frames, "states": states, "recorder": rec}
+
+
+_SHARED: list[tempfile.TemporaryDirectory[str]] = []
+
+
+@contextmanager
+def recorded_params() -> Iterator[dict[str, Any]]:
+    """A small recording (made once per process, in a temporary folder removed at exit), as
+    ``params`` of a ``replay`` device (for the conformance kit, which only reads it)."""
+    if not _SHARED:
+        _SHARED.append(tempfile.TemporaryDirectory(prefix="replay-"))
+        record(Path(_SHARED[0].name), n_frames=4)
+    yield {"path": _SHARED[0].name}

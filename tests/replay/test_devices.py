@@ -17,7 +17,7 @@ from autobiopsy.hardware.replay.devices import (
     ReplayUltrasound,
 )
 from autobiopsy.hardware.replay.world import ReplayWorld
-from tests.replay.recorded import TOOL, atlas, record
+from tests.replay.recorded import ROOT, TOOL, atlas, record
 
 
 def rig(path: object) -> tuple[ReplayUltrasound, ReplayArm, ReplayCamera]:
@@ -62,13 +62,21 @@ def test_the_replay_world_gives_the_recorded_atlas(tmp_path):
         assert world.lesions_truth() == [] and world.needle_truth() is None
 
 
-def test_the_needle_is_never_inserted(tmp_path):
+def test_the_needle_moves_in_memory_only(tmp_path):
     driver = ReplayNeedleDriver(ReplayConfig(), BuildContext(slot="needle_driver"))
     with driver:
         assert driver.home().homed and driver.set_angle(0.3).angle_rad == 0.3
-        with pytest.raises(DeviceFault, match="does not insert"):
-            driver.insert(0.02)
+        assert driver.insert(0.02).depth_m == 0.02
+        with pytest.raises(DeviceFault, match="outside the guide"):
+            driver.insert(0.2)
         assert driver.retract().depth_m == 0.0
+
+
+def test_the_replay_profile_stops_before_any_needle():
+    from autobiopsy.profiles import load_profile
+
+    prof = load_profile(ROOT / "profiles" / "replay.yaml")
+    assert prof.workflow.stop_after == "export"
 
 
 def test_missing_and_damaged_recordings_name_the_file(tmp_path):
