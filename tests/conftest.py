@@ -20,9 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture
 def registry() -> Iterator[Registry]:
-    """Built-in plugins + the fakes, installed as the process-wide registry."""
+    """Built-in plugins + the fakes, installed as the process-wide registry; without the
+    ``report`` observer (report.html costs ~1 s of CPU per run; tests/reporting tests it)."""
     saved = components._default
-    reg = Registry(plugins=[fakes])
+    reg = Registry(plugins=[fakes], blocked=["report"])
     components._default = reg
     fakes.JOURNAL.clear()
     yield reg
