@@ -16,6 +16,7 @@ from autobiopsy.compare.run import OUTPUTS, write_outputs
 from autobiopsy.compare.summary import collect, summarise, table_md
 from autobiopsy.reporting.check import scan_page
 from tests.compare.helpers import result, write_attempt
+from tests.reporting.browser import assert_page_loads
 
 T0 = (600.0, 10.0, 40.0)
 T1 = (700.0, -20.0, 50.0)
@@ -115,6 +116,13 @@ def test_every_output_is_written_and_the_page_is_self_contained(
     assert len(scan.images) == 2
     page = paths["compare.html"].read_text()
     assert "NeedleError: stuck" in page and "601.0, 10.0, 41.0" in page
+
+
+def test_the_page_loads_in_a_browser(folders: list[AttemptSpec], tmp_path: Path) -> None:
+    options = CompareOptions(profiles=("imp", "pos"), attempts=2, out_dir=tmp_path)
+    _, paths = write_outputs(options, folders)
+    seen = assert_page_loads(paths["compare.html"], min_images=2)
+    assert seen.title == "Comparison: imp vs pos"
 
 
 def test_randomised_phantoms_keep_their_targets_apart(tmp_path: Path) -> None:
