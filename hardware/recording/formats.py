@@ -285,9 +285,11 @@ def frame_meta(frame: UltrasoundFrame, probe_mm: np.ndarray | None) -> dict[str,
 
 @dataclass
 class UltrasoundFrames:
-    """Recorded frames: ``images`` (N, H, W) uint8 and one :func:`frame_meta` dict each."""
+    """Recorded frames: ``images`` (one (H, W) uint8 array per frame: an (N, H, W) array
+    from a sequence file, a list from the parts, where sizes may change) and one
+    :func:`frame_meta` dict each."""
 
-    images: np.ndarray
+    images: Sequence[np.ndarray]
     meta: list[dict[str, Any]] = field(default_factory=list)
 
     def __len__(self) -> int:
@@ -344,7 +346,7 @@ def write_seq_nrrd(path: Path, frames: UltrasoundFrames) -> Path:
         header[f"Seq_Frame{k:04d}_autobiopsy"] = json.dumps(
             {key: m[key] for key in ("index", "host_time_s", "in_contact")},
             separators=(",", ":"))
-    data = np.ascontiguousarray(frames.images.transpose(0, 2, 1))[..., None]  # (N, I, J, K)
+    data = np.ascontiguousarray(np.stack(frames.images).transpose(0, 2, 1))[..., None]  # N,I,J,K
     custom = {k: "string" for k in header
               if k.startswith(("Seq_", "axis 0", "DataNode", "autobiopsy"))}
     nrrd.write(str(path), data, header, index_order="F", custom_field_map=custom,
@@ -411,12 +413,7 @@ def _read_parts(folder: Path) -> UltrasoundFrames:
             break
         images.append(raw[offset:offset + h * w].reshape(h, w))
         offset += h * w
-    shape = images[0].shape if images else (0, 0)
-    stack = (np.stack(images) if images and all(i.shape == shape for i in images)
-             else np.zeros((0, *shape), dtype=np.uint8))
-    if images and stack.shape[0] != len(images):
-        raise RecordingError(f"{meta_path}: frames of different sizes")
-    return UltrasoundFrames(images=stack, meta=meta)
+    return UltrasoundFrames(images=images, meta=meta)
 
 
 def read_ultrasound(folder: Path) -> UltrasoundFrames:

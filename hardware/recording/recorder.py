@@ -24,6 +24,7 @@ from autobiopsy.hardware.recording.formats import (
     ATLAS,
     FORMAT,
     MANIFEST,
+    SEQ_NRRD,
     JsonLinesWriter,
     UltrasoundSequenceWriter,
     arm_state_to_json,
@@ -39,6 +40,8 @@ log = logging.getLogger("autobiopsy.hardware.recording")
 
 #: The recording's folder inside the run folder.
 RECORDING_DIR = "recording"
+#: Arm states searched first for the two around a frame's time (they arrive in time order).
+RECENT_STATES = 8
 
 
 def _clock(frame_t: float, frame_host: float | None,
@@ -101,7 +104,11 @@ class StreamRecorder:
             if self._arm is not None:
                 self._arm.close()
             if self._us is not None:
-                self._us.close()
+                try:
+                    self._us.close()
+                except (OSError, ValueError) as exc:  # the parts stay; replay reads them
+                    log.warning("%s not written (%s); the frames stay in its parts",
+                                self.folder / SEQ_NRRD, exc)
             self._write_manifest(complete=True, status=status)
         finally:
             self.folder, self._arm, self._us = None, None, None
@@ -170,14 +177,19 @@ class StreamRecorder:
             self._tool = tool
             self._write_manifest(complete=False, status=None)
 
+    @staticmethod
+    def _flange_at(frame: UltrasoundFrame, states: list[ArmState]) -> tuple[np.ndarray, bool]:
+        t, times = _clock(frame.timestamp, frame.host_time_s, states)
+        order = np.argsort(times, kind="stable")
+        return interpolate_pose([times[i] for i in order],
+                                [states[i].flange_pose.matrix for i in order], t)
+
     def _probe_mm(self, frame: UltrasoundFrame, state: ArmState) -> np.ndarray | None:
         """``T_B^U`` (mm) at the frame's timestamp from the arm states so far (linear + SLERP
         between the two around it); None when the frame's time is outside them."""
-        states = sorted(self._states, key=lambda s: s.time_s)
-        t, times = _clock(frame.timestamp, frame.host_time_s, states)
-        order = np.argsort(times, kind="stable")
-        flanges = [np.asarray(states[i].flange_pose.matrix) for i in order]
-        T_B_E, inside = interpolate_pose([times[i] for i in order], flanges, t)
+        T_B_E, inside = self._flange_at(frame, self._states[-RECENT_STATES:])
+        if not inside and len(self._states) > RECENT_STATES:  # an older frame time
+            T_B_E, inside = self._flange_at(frame, self._states)
         if not inside:
             return None
         if self._tool is not None:

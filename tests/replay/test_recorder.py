@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import yaml
@@ -38,7 +39,7 @@ def test_the_recording_holds_every_stream(tmp_path):
     assert [(x.event, x.index) for x in lines] == [("capture", 0), ("frame", 0), ("frame", 1),
                                                    ("frame", 2)]
     seq = read_ultrasound(folder)
-    assert np.array_equal(seq.images, np.stack([f.image for f in got["frames"]]))
+    assert np.array_equal(np.stack(seq.images), np.stack([f.image for f in got["frames"]]))
 
 
 def test_probe_pose_is_interpolated_at_the_frame_time_not_read_after_it(tmp_path):
@@ -88,3 +89,22 @@ def test_a_killed_run_keeps_its_frames(tmp_path):
     assert not (folder / SEQ_NRRD).exists()
     assert not json.loads((folder / MANIFEST).read_text())["complete"]
     assert len(read_ultrasound(folder)) == 2
+
+
+def test_frames_of_another_size_stay_in_the_parts_and_replay(tmp_path):
+    """A sequence file holds one geometry: when the frames change size the recording keeps
+    them in its part files, which replay reads, and is still marked complete."""
+    from tests.replay.recorded import frame
+
+    got = record(tmp_path, n_frames=2, finish=False)
+    rec = got["recorder"]
+    rng = np.random.default_rng(2)
+    odd = frame(2, 5.5, rng).model_copy(update={"image": np.zeros((10, 12), np.uint8)})
+    rec.autobiopsy_frame_acquired(frame=odd, arm_state=state(6.0, 3), run_dir=str(tmp_path))
+    rec.autobiopsy_run_finished(report=SimpleNamespace(status="completed"),
+                                run_dir=str(tmp_path))
+    folder = tmp_path / "recording"
+    assert not (folder / SEQ_NRRD).exists()
+    assert json.loads((folder / MANIFEST).read_text())["complete"]
+    frames = read_ultrasound(folder)
+    assert len(frames) == 3 and frames.frame(2).image.shape == (10, 12)
