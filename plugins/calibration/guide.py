@@ -431,8 +431,10 @@ class GuideCalibrator(Calibrator):
         guide = arm.tool.needle_guide
         motion = ctl.move_to(arm, self.probe_pose(), contact=True)
         if motion.skipped or not motion.reached:
-            raise CalibrationError(f"guide calibration: the probe did not reach the sweep "
-                                   f"pose ({motion.note or 'not reached'})")
+            raise CalibrationError(
+                f"guide calibration: the probe did not reach the sweep pose "
+                f"({motion.note or 'not reached'}: {1e3 * motion.position_error_m:.1f} mm "
+                f"away, {motion.force_n:.1f} N)")
         hold = {"wait": lambda dt: ctl.hold(arm, dt)} if takes_wait(needle.insert) else {}
         if not needle.state().homed:
             needle.home()

@@ -184,14 +184,27 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
 
 
 def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 80.0,
-                 min_pixels: int = 30) -> FloatArray | None:
+                 min_pixels: int = 30, iterations: int = 4) -> FloatArray | None:
     """The centroid (x, y) of the bright target nearest ``near_px``: within ``window_px``,
     the pixels brighter than midway between the window's 5th percentile and its maximum
     (after a 2 px Gaussian blur against speckle), weighted by their brightness above that
-    level; None when fewer than ``min_pixels`` pass."""
+    level; the window is then re-centred on the centroid and the centroid taken again
+    (``iterations`` times in all), so the result does not lean towards the first guess (the
+    arm's pose, which is what is being tested). None when fewer than ``min_pixels`` pass."""
     import cv2
 
     img = cv2.GaussianBlur(np.asarray(image, dtype=np.float32), (0, 0), 2.0)
+    centre: FloatArray | None = np.asarray(near_px, dtype=float)
+    for _ in range(max(1, iterations)):
+        assert centre is not None
+        centre = _bright_centroid(img, centre, window_px, min_pixels)
+        if centre is None:
+            return None
+    return centre
+
+
+def _bright_centroid(img: NDArray[np.float32], near_px: FloatArray, window_px: float,
+                     min_pixels: int) -> FloatArray | None:
     h, w = img.shape
     x0, y0 = (float(v) for v in near_px)
     r = math.ceil(window_px)
@@ -203,6 +216,8 @@ def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 80
     yy, xx = np.mgrid[i0:i1, j0:j1]
     inside = (xx - x0) ** 2 + (yy - y0) ** 2 <= window_px**2
     vals = win[inside]
+    if vals.size < min_pixels:
+        return None
     lo, hi = float(np.percentile(vals, 5)), float(vals.max())
     level = 0.5 * (lo + hi)
     mask = inside & (win > level)
@@ -247,8 +262,10 @@ class TimeOffsetCalibrator(Calibrator):
         start = self.start_pose()
         motion = ctl.move_to(arm, start, contact=True)
         if motion.skipped or not motion.reached:
-            raise CalibrationError(f"time-offset calibration: the probe did not reach the "
-                                   f"start pose ({motion.note or 'not reached'})")
+            raise CalibrationError(
+                f"time-offset calibration: the probe did not reach the start pose "
+                f"({motion.note or 'not reached'}: {1e3 * motion.position_error_m:.1f} mm "
+                f"away, {motion.force_n:.1f} N)")
         tool = arm.tool
         model = RobotModel(arm.description)
         st = arm.state()
