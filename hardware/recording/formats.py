@@ -391,7 +391,7 @@ def _read_seq_nrrd(path: Path) -> UltrasoundFrames:
     except (KeyError, ValueError, TypeError) as exc:
         raise RecordingError(f"{path}: frame {len(meta)}'s keys are missing or damaged "
                              f"({type(exc).__name__}: {exc})") from None
-    return UltrasoundFrames(images=images, meta=meta)
+    return UltrasoundFrames(images=list(images), meta=meta)
 
 
 def _read_parts(folder: Path) -> UltrasoundFrames:
