@@ -26,6 +26,9 @@ from rich.text import Text
 
 from autobiopsy.hookspecs import hookimpl
 
+FINISHING = "finishing (report.html)"
+"""The step shown once the steps are over, while the observers write the run's files."""
+
 
 @dataclass(frozen=True)
 class ProgressState:
@@ -178,3 +181,9 @@ class RunProgress:
         self._found += 1
         m = self._found if self.max_lesions is None else min(self._found, self.max_lesions)
         self._update(lesions=m)
+
+    @hookimpl
+    def autobiopsy_run_finished(self) -> None:
+        """The steps are over; the run's page is written next (this observer is registered
+        after the built-in ones, so it hears the hook first)."""
+        self._update(step=FINISHING)

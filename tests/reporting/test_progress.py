@@ -35,7 +35,8 @@ def test_a_run_goes_through_the_expected_states(write_profile: Any, tmp_path: Pa
     steps = list(dict.fromkeys(s[0] for s in seen))
     assert steps == ["build", "connect", "home_needle", "preflight", "camera_pose", "capture",
                      "keypoints", "registration", "roi", "scan_plan", "scan_preflight",
-                     "scan", "clustering", "export", "needles", "needle[0]", "assessment"]
+                     "scan", "clustering", "export", "needles", "needle[0]", "assessment",
+                     "finishing (report.html)"]
     scan = [s[1:5] for s in seen if s[0] == "scan"]
     assert scan == [(0, 3, 0, 0), (1, 3, 1, 1), (2, 3, 2, 2), (3, 3, 3, 3)]
     assert [s for s in seen if s[0] == "needle[0]"] == [("needle[0]", 3, 3, 3, 3, 1, 1)]
