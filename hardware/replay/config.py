@@ -12,15 +12,16 @@ class ReplayConfig(Config):
 
     Attributes:
         path: a run folder made with ``autobiopsy run --record`` (or its ``recording/``
-            folder); relative to the working directory. None (arm, camera, needle driver):
-            the recording the ``replay`` ultrasound of the same run plays, so
-            ``--set devices.ultrasound.params.path=RUN`` points the whole rig at a run.
+            folder); relative to the working directory. None: the recording of the rig's
+            ``world: replay``, which is the ``replay`` ultrasound's path unless the world
+            names one, so ``--set devices.ultrasound.params.path=RUN`` points the whole rig at
+            a run.
     """
 
     path: str | None = Field(
         default=None,
-        description="a --record run folder (or its recording/ folder); None: the one the "
-                    "replay ultrasound plays")
+        description="a --record run folder (or its recording/ folder); None: the replay "
+                    "world's (the replay ultrasound's path)")
 
 
 class ReplayArmConfig(ReplayConfig):

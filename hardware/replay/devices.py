@@ -33,8 +33,10 @@ from autobiopsy.devices import (
     UltrasoundSource,
 )
 from autobiopsy.errors import DeviceFault, DeviceTimeout, ProtocolError
+from autobiopsy.hardware.recording.formats import RecordingError
 from autobiopsy.hardware.replay import session as sessions
 from autobiopsy.hardware.replay.config import ReplayArmConfig, ReplayConfig
+from autobiopsy.hardware.replay.world import ReplayWorld
 from autobiopsy.model import RGBDCapture, UltrasoundFrame
 from autobiopsy.tool import ToolModel
 
@@ -45,25 +47,37 @@ MAX_GUIDE_DEPTH_M = 0.1
 
 
 class _SessionUser:
-    """Opens the session on first use: the one at ``config.path``, or (path None) the one the
-    replay ultrasound opened (the devices connect in kind order, the arm before it)."""
+    """Opens the session on first use: the one at ``params.path``, or (path None) the one
+    the rig's ``world: replay`` names (the ``replay`` ultrasound's path, which its factory
+    stores there; the devices are built and connected in kind order, the arm first)."""
 
     config: BaseModel
+    context: BuildContext
     name: str
     _session: sessions.ReplaySession | None = None
 
     @property
     def replay_path(self) -> str | None:
-        """``params.path``: the recording this device plays (None: the ultrasound's)."""
-        return cast(ReplayConfig, self.config).path
+        """The recording this device plays: ``params.path``, else the replay world's."""
+        own = cast(ReplayConfig, self.config).path
+        if own is None and isinstance(self.context.world, ReplayWorld):
+            return self.context.world.recording_path
+        return own
 
     @property
     def session(self) -> sessions.ReplaySession:
-        """The recording being played (opened on first use)."""
+        """The recording being played (opened on first use).
+
+        Raises:
+            RecordingError: no path (own or the replay world's), or no recording there.
+        """
         if self._session is None:
             path = self.replay_path
-            self._session = (sessions.open_session(path) if path is not None
-                             else sessions.current_session(self.name))
+            if path is None:
+                raise RecordingError(f"{self.name}: no recording to replay: set "
+                                     "devices.ultrasound.params.path to a --record run folder "
+                                     "(with world: replay), or this device's params.path")
+            self._session = sessions.open_session(path)
         return self._session
 
     def _drop_session(self) -> None:
@@ -288,7 +302,11 @@ class ReplayNeedleDriver(_SessionUser, NeedleDriver):
 
 
 def make_ultrasound(config: ReplayConfig, context: BuildContext) -> ReplayUltrasound:
-    """Factory of ``ultrasound: replay``."""
+    """Factory of ``ultrasound: replay``; its path becomes the recording of the rig's
+    ``world: replay`` when the world names none, so the other replay devices follow it."""
+    world = context.world
+    if isinstance(world, ReplayWorld) and world.recording_path is None:
+        world.recording_path = config.path
     return ReplayUltrasound(config, context)
 
 

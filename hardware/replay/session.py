@@ -27,7 +27,7 @@ from autobiopsy.hardware.recording.formats import (
 )
 from autobiopsy.tool import ToolModel
 
-__all__ = ["ReplaySession", "current_session", "open_session", "recording_folder"]
+__all__ = ["ReplaySession", "open_session", "recording_folder", "release"]
 
 RECORDING_DIR = "recording"
 
@@ -98,7 +98,6 @@ class ReplaySession:
 
 _lock = threading.Lock()
 _sessions: dict[Path, ReplaySession] = {}
-_latest: list[ReplaySession] = []
 
 
 def open_session(path: str | Path) -> ReplaySession:
@@ -114,24 +113,6 @@ def open_session(path: str | Path) -> ReplaySession:
         if session is None:
             session = _sessions[folder] = ReplaySession(folder)
         session.users += 1
-        _latest[:] = [session]
-        return session
-
-
-def current_session(device: str) -> ReplaySession:
-    """The session most recently opened (by the ``replay`` ultrasound), for a device whose
-    ``path`` is None.
-
-    Raises:
-        RecordingError: no replay device with a path has opened a recording.
-    """
-    with _lock:
-        if not _latest:
-            raise RecordingError(f"{device}: params.path is not set and no replay ultrasound "
-                                 "has opened a recording (set devices.ultrasound.params.path "
-                                 "to a --record run folder)")
-        session = _latest[0]
-        session.users += 1
         return session
 
 
@@ -141,5 +122,3 @@ def release(session: ReplaySession) -> None:
         session.users -= 1
         if session.users <= 0:
             _sessions.pop(session.folder, None)
-            if _latest and _latest[0] is session:
-                _latest.clear()

@@ -1,6 +1,7 @@
-"""``world: replay``: what the replay devices share besides their recording's frames: the
-atlas the recorded run registered to (``workflow.atlas: world`` takes it). A recording holds
-no ground truth: no lesions, no needle."""
+"""``world: replay``: what the replay devices of a rig share: the recording they play (its
+path: the world's ``params.path``, or the ``replay`` ultrasound's, stored here by that
+device's factory) and the atlas the recorded run registered to (``workflow.atlas: world``
+takes it). A recording holds no ground truth: no lesions, no needle."""
 
 from __future__ import annotations
 
@@ -23,11 +24,15 @@ class ReplayWorld(World):
     def __init__(self, config: ReplayConfig, context: BuildContext) -> None:
         self.config = config
         self.context = context
+        #: The recording the rig plays: ``params.path``, else the ``replay`` ultrasound's
+        #: (its factory stores it here), which the other replay devices then use.
+        self.recording_path: str | None = config.path
 
     def _session(self) -> sessions.ReplaySession:
-        if self.config.path is not None:
-            return sessions.open_session(self.config.path)
-        return sessions.current_session("world")
+        if self.recording_path is None:
+            raise RecordingError("world: no recording to replay (set "
+                                 "devices.ultrasound.params.path to a --record run folder)")
+        return sessions.open_session(self.recording_path)
 
     def atlas(self) -> Atlas:
         """The atlas of the recording (``atlas.json``).

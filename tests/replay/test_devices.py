@@ -15,16 +15,21 @@ from autobiopsy.hardware.replay.devices import (
     ReplayCamera,
     ReplayNeedleDriver,
     ReplayUltrasound,
+    make_ultrasound,
 )
 from autobiopsy.hardware.replay.world import ReplayWorld
 from tests.replay.recorded import ROOT, TOOL, atlas, record
 
 
 def rig(path: object) -> tuple[ReplayUltrasound, ReplayArm, ReplayCamera]:
+    """As the engine builds it: the world first, then the devices in kind order; only the
+    ultrasound is given the path."""
     ctx = BuildContext()
-    return (ReplayUltrasound(ReplayConfig(path=str(path)), ctx.for_slot("ultrasound")),
-            ReplayArm(ReplayArmConfig(), ctx.for_slot("arm")),
-            ReplayCamera(ReplayConfig(), ctx.for_slot("camera")))
+    ctx.world = ReplayWorld(ReplayConfig(), ctx.for_slot("world"))
+    arm = ReplayArm(ReplayArmConfig(), ctx.for_slot("arm"))
+    camera = ReplayCamera(ReplayConfig(), ctx.for_slot("camera"))
+    us = make_ultrasound(ReplayConfig(path=str(path)), ctx.for_slot("ultrasound"))
+    return us, arm, camera
 
 
 def test_frames_and_arm_states_play_back_as_recorded(tmp_path):
@@ -56,10 +61,10 @@ def test_frames_and_arm_states_play_back_as_recorded(tmp_path):
 def test_the_replay_world_gives_the_recorded_atlas(tmp_path):
     record(tmp_path)
     us, _, _ = rig(tmp_path)
-    with us:
-        world = ReplayWorld(ReplayConfig(), BuildContext())
-        assert world.atlas().model_dump_json() == atlas().model_dump_json()
-        assert world.lesions_truth() == [] and world.needle_truth() is None
+    world = us.context.world
+    assert isinstance(world, ReplayWorld)
+    assert world.atlas().model_dump_json() == atlas().model_dump_json()
+    assert world.lesions_truth() == [] and world.needle_truth() is None
 
 
 def test_the_needle_moves_in_memory_only(tmp_path):
