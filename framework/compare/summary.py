@@ -214,6 +214,12 @@ def summarise(plan: list[AttemptSpec], data: list[AttemptData], phantoms: int | 
 
 
 # --- text outputs --------------------------------------------------------------------------
+def first_line(text: str | None, limit: int) -> str:
+    """The first line of ``text`` (empty for None or blank), at most ``limit`` characters."""
+    lines = (text or "").strip().splitlines()
+    return lines[0][:limit] if lines else ""
+
+
 def _num(v: float | None, spec: str = ".2f") -> str:
     return "–" if v is None else format(v, spec)
 
@@ -285,7 +291,7 @@ def table_md(summary: dict[str, Any]) -> str:
         for name, f in failed:
             where = f" in {f['failed_step']}" if f["failed_step"] else ""
             lines.append(f"- {name} attempt {f['attempt']}: {f['status']}{where}: "
-                         f"{f['error_type']}: {(f['error'] or '').splitlines()[0][:160]}")
+                         f"{f['error_type']}: {first_line(f['error'], 160)}")
     return "\n".join(lines) + "\n"
 
 
@@ -314,7 +320,7 @@ def attempts_csv(data: list[AttemptData]) -> str:
             d.spec.name, d.spec.index, d.spec.seed,
             "" if d.spec.phantom_seed is None else d.spec.phantom_seed,
             o.get("status", "not_run"), o.get("failed_step") or "", o.get("error_type") or "",
-            (o.get("error") or "").splitlines()[0][:200] if o.get("error") else "",
+            first_line(o.get("error"), 200),
             len(rep.get("lesions") or []), len(res), sum(bool(r.get("hit")) for r in res),
             truth.get("successes", ""), _num(_mean(errs), ".3f") if errs else "",
             _num(_mean(times), ".2f") if times else "", frames,

@@ -133,3 +133,15 @@ def test_randomised_phantoms_keep_their_targets_apart(tmp_path: Path) -> None:
                       [0], None, (1, 1))
     rows = summarise(specs, collect(specs), phantoms=2)["profiles"][0]["per_target"]
     assert [(r["target"], r["mean_error_mm"]) for r in rows] == [("p0/T1", 1.0), ("p1/T1", 3.0)]
+
+
+def test_an_error_without_a_message_is_listed(tmp_path: Path) -> None:
+    spec = AttemptSpec(profile="/p/a.yaml", name="a", index=0, seed=0, phantom_seed=None,
+                       sets=(), run_dir=str(tmp_path / "0"))
+    Path(spec.run_dir).mkdir()
+    (Path(spec.run_dir) / "attempt.json").write_text(json.dumps(
+        {**spec.as_json(), "status": "error", "failed_step": None, "error_type": "OSError",
+         "error": "", "wall_s": 0.0}))
+    summary = summarise([spec], collect([spec]), phantoms=None)
+    assert summary["profiles"][0]["attempts_failed"] == 1
+    assert "- a attempt 0: error: OSError: " in table_md(summary).splitlines()
