@@ -3,7 +3,8 @@
 # for the world's, and keypoints, registration, scan planning, detection and clustering run
 # again on them (docs/recording.md):
 #   autobiopsy run profiles/replay.yaml --set devices.ultrasound.params.path=RUN
-# The arm, camera and needle driver (path: null) play the recording the ultrasound plays.
+# The arm, camera and needle driver (path: null) play the ultrasound's recording (through
+# the replay world, which holds its path).
 # The stages and workflow are the simulated profiles' (sim-base.yaml, with the position
 # controller: the replay arm takes joint set-points); a replay reproduces a run's lesions when
 # it is given that run's stage settings (RUN/profile.yaml), e.g. the same --set options. For a
