@@ -54,6 +54,7 @@ def error_boxplot(data: list[AttemptData]) -> Any:
             patch.set_alpha(0.5)
         ax.plot([], [], color=colours[j], lw=8, alpha=0.5, label=name)
         labelled = True
+    ax.set_ylim(bottom=0.0)
     ax.set_xticks(range(len(targets)), targets)
     ax.set_xlabel("target")
     ax.set_ylabel("targeting error (mm)")
