@@ -35,7 +35,8 @@ class ProgressState:
     """One moment of a run, as the progress line shows it.
 
     ``frame``/``frames`` count scan frames acquired / planned (``frames`` None until the scan
-    is planned); ``in_contact`` counts frames taken in skin contact; ``lesion``/``lesions``
+    is planned); ``in_contact`` counts frames taken in skin contact, ``touching`` is the last
+    frame's contact (None: unknown); ``lesion``/``lesions``
     count needle sub-steps started / lesions to target; times in seconds.
     """
 
@@ -43,6 +44,7 @@ class ProgressState:
     frame: int = 0
     frames: int | None = None
     in_contact: int = 0
+    touching: bool | None = None
     detections: int = 0
     lesion: int = 0
     lesions: int | None = None
@@ -50,12 +52,14 @@ class ProgressState:
     remaining_s: float | None = None
 
     def line(self) -> str:
-        """The progress line: ``scan · frame 12/131 · contact 100 % · 3 detections · ...``."""
+        """The progress line: ``scan · frame 12/131 · in contact, 100 % so far · 3 detections
+        · ...``."""
         parts = [self.step or "starting"]
         if self.frames is not None and (self.step == "scan" or self.frame):
             parts.append(f"frame {self.frame}/{self.frames}")
             if self.frame:
-                parts.append(f"contact {100.0 * self.in_contact / self.frame:.0f} %")
+                now = {True: "in contact", False: "NO CONTACT", None: "contact"}[self.touching]
+                parts.append(f"{now}, {100.0 * self.in_contact / self.frame:.0f} % so far")
             parts.append(f"{self.detections} detection{'s' * (self.detections != 1)}")
         if self.lesion:
             parts.append(f"lesion {self.lesion}/{self.lesions if self.lesions else '?'}")
@@ -150,7 +154,7 @@ class RunProgress:
         """A step or sub-step starts: the scan and the needles start their clocks."""
         if step == "scan":
             self._phase_t0 = self.clock()
-            self._update(step=step, frame=0, in_contact=0, detections=0)
+            self._update(step=step, frame=0, in_contact=0, touching=None, detections=0)
         elif step.startswith("needle["):
             if self._state.lesion == 0:
                 self._phase_t0 = self.clock()
@@ -172,7 +176,9 @@ class RunProgress:
     def autobiopsy_frame_acquired(self, frame: Any, detections: list[Any]) -> None:
         """One more frame, with its contact and detections."""
         s = self._state
-        self._update(frame=s.frame + 1, in_contact=s.in_contact + int(bool(frame.in_contact)),
+        touching = None if frame.in_contact is None else bool(frame.in_contact)
+        self._update(frame=s.frame + 1, in_contact=s.in_contact + int(bool(touching)),
+                     touching=touching,
                      detections=s.detections + len(detections))
 
     @hookimpl

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import itertools
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,7 @@ def test_a_run_goes_through_the_expected_states(write_profile: Any, tmp_path: Pa
                      "finishing (report.html)"]
     scan = [s[1:5] for s in seen if s[0] == "scan"]
     assert scan == [(0, 3, 0, 0), (1, 3, 1, 1), (2, 3, 2, 2), (3, 3, 3, 3)]
+    assert [s.touching for s in progress.states if s.step == "scan"] == [None, True, True, True]
     assert [s for s in seen if s[0] == "needle[0]"] == [("needle[0]", 3, 3, 3, 3, 1, 1)]
     # frames planned known once scan_plan finished; remaining time from the frames so far
     assert all(s.frames is None for s in progress.states[:10])
@@ -50,12 +52,14 @@ def test_a_run_goes_through_the_expected_states(write_profile: Any, tmp_path: Pa
 def test_progress_line_and_estimate() -> None:
     s = ProgressState(step="scan", frame=12, frames=131, in_contact=9, detections=1,
                       elapsed_s=75.4, remaining_s=610.0)
-    assert s.line() == ("scan · frame 12/131 · contact 75 % · 1 detection · elapsed 1:15 · "
-                        "~10:10 left in scan")
-    n = ProgressState(step="needle[3]", frame=131, frames=131, in_contact=131, detections=44,
+    assert s.line() == ("scan · frame 12/131 · contact, 75 % so far · 1 detection · "
+                        "elapsed 1:15 · ~10:10 left in scan")
+    assert replace(s, touching=False).line().startswith("scan · frame 12/131 · NO CONTACT, 75 %")
+    n = ProgressState(step="needle[3]", frame=131, frames=131, in_contact=131, touching=True,
+                      detections=44,
                       lesion=2, lesions=4, elapsed_s=3600.0)
-    assert n.line() == ("needle[3] · frame 131/131 · contact 100 % · 44 detections · "
-                        "lesion 2/4 · elapsed 60:00")
+    assert n.line() == ("needle[3] · frame 131/131 · in contact, 100 % so far · "
+                        "44 detections · lesion 2/4 · elapsed 60:00")
     now = [0.0]
     p = RunProgress(None, max_lesions=2, clock=lambda: now[0])
     p.autobiopsy_step_started("needle[0]")  # the needles' clock starts at 0
