@@ -1,5 +1,5 @@
-"""A comparison killed part-way (the process, SIGKILL) finishes the rest when run again, and
-ends as an uninterrupted one does."""
+"""A comparison killed part-way (the command and its two worker processes, SIGKILL) finishes
+the rest when run again, and ends as an uninterrupted one does."""
 
 from __future__ import annotations
 
@@ -25,20 +25,22 @@ def test_a_killed_comparison_rerun_finishes_the_rest(registry: Registry,
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         [sys.executable, "-m", "tests.compare.run_fakes_compare", *map(str, profiles),
-         "--attempts", "3", "--out", str(out)],
-        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+         "--attempts", "3", "--workers", "2", "--out", str(out)],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)})
     first = out / "attempts" / "fake-a" / "0" / ATTEMPT_FILE
     deadline = time.monotonic() + 120
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert first.exists(), proc.stderr.read().decode() if proc.stderr else ""
-    proc.send_signal(signal.SIGKILL)
+    os.killpg(proc.pid, signal.SIGKILL)  # the command and its workers, mid-attempt
     proc.wait(timeout=30)
     assert proc.stderr is not None
     proc.stderr.close()
     ended = [p for p in (out / "attempts").glob("*/*") if (p / ATTEMPT_FILE).exists()]
     assert 1 <= len(ended) < 6, "the kill must land part-way"
+    pids = {json.loads((p / ATTEMPT_FILE).read_text())["pid"] for p in ended}
+    assert proc.pid not in pids  # run by the workers
 
     opts = CompareOptions(profiles=tuple(map(str, profiles)), attempts=3, out_dir=out)
     res = compare(opts)
