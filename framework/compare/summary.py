@@ -245,6 +245,9 @@ def table_md(summary: dict[str, Any]) -> str:
     what = (f"{summary['attempts']} attempts per mode (run seeds "
             f"{summary['seeds'][0]}–{summary['seeds'][-1]})"
             + (f" on {phantoms} randomised phantoms" if phantoms else ""))
+    if any(p["attempts_not_run"] for p in profiles):
+        what += "; ended so far: " + ", ".join(f"{p['profile']} {p['attempts_ended']}"
+                                               for p in profiles)
     lines = [f"# Comparison: {' vs '.join(names)}", "", what + ".", "",
              "Targeting error: distance from the true target centre to the needle line "
              "(ground truth), mean ± SD over the needles; time: per target on the arm's clock.",

@@ -107,6 +107,7 @@ def test_an_interrupted_attempt_stops_the_comparison_and_is_redone(
     # attempt 0 of fake-a ran, fake-b's was interrupted: no outcome, so it is pending
     assert (out / "attempts" / "fake-a" / "0" / ATTEMPT_FILE).exists()
     assert not (out / "attempts" / "fake-b" / "0" / ATTEMPT_FILE).exists()
+    assert "ended so far: fake-a 1, fake-b 1" in (out / "table.md").read_text()
     assert not (out / "attempts" / "fake-a" / "1").exists()
     fine = fake_profiles(tmp_path)  # the same names, now without the interruption
     res = compare(options(fine, out, attempts=2))
@@ -124,4 +125,5 @@ def test_report_only_runs_nothing_and_counts_what_is_missing(registry: Registry,
         == [(1, 1), (1, 1)]
     assert "| attempts ended / failed / not run | 1 / 0 / 1 | 1 / 0 / 1 |" in \
         (out / "table.md").read_text()
+    assert "ended so far: fake-a 1, fake-b 1" in (out / "table.md").read_text()
     assert not (out / "attempts" / "fake-a" / "1").exists()
