@@ -139,7 +139,8 @@ def _scene(page: Page, data: Mapping[str, np.ndarray], rep: Mapping[str, Any]) -
         return
     missing = [k for k in figures.LAYER_STYLE if k not in data]
     if missing:
-        s.paragraph("Not in this run: " + ", ".join(missing) + ".")
+        s.paragraph("Not in this run: " + ", ".join(
+            str(figures.LAYER_STYLE[k]["label"]) for k in missing) + ".")
     s.figure(lambda: figures.scene(layers, list(_centroids(rep).values())),
              "Camera cloud (grey), registered atlas skin (blue) and organ (red), the ROI "
              "(green); lesion centroids (x)")

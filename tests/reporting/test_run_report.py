@@ -117,7 +117,7 @@ def test_missing_and_damaged_data_become_notes(fake_run: tuple[Path, Result], tm
     assert any(n.startswith("Sample frames; detections circled") and "does not decode" in n
                for n in notes), notes
     assert any(n.startswith("section needles not written (") for n in notes), notes
-    assert "Not in this run: cloud." in text
+    assert "Not in this run: camera cloud." in text
     assert len(caplog.records) >= 3
 
 
