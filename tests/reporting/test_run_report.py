@@ -137,3 +137,15 @@ def test_sample_frames_prefer_detections_spread_over_the_scan() -> None:
     few = [{"index": 0, "png": "a"}, {"index": 5, "png": "b", "detections": [{}]},
            {"index": 7}]
     assert [r["index"] for r in pick_frames(few, limit=4)] == [0, 5]
+
+
+def test_the_observer_never_raises(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    from autobiopsy.reporting import plugin
+
+    with caplog.at_level(logging.WARNING, logger="autobiopsy.reporting"):
+        plugin.autobiopsy_run_finished(report=None, run_dir=str(tmp_path / "gone"),
+                                       extra={"data": {"capture": object()}})
+    messages = [r.getMessage() for r in caplog.records]
+    assert messages[0].startswith("report data cloud not kept: AttributeError"), messages
+    assert messages[-2].startswith("report_data.npz not written: "), messages
+    assert messages[-1].startswith("report.html not written: ConfigError"), messages
