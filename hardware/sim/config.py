@@ -9,6 +9,7 @@ from typing import Any
 from pydantic import ConfigDict, Field, field_validator, model_validator
 
 from autobiopsy.hardware.sim import robot_urdf
+from autobiopsy.hardware.sim.calibration_targets import CalibrationTargets
 from autobiopsy.hardware.sim.contact import ContactConfig
 from autobiopsy.hardware.sim.error_model import ErrorModel, parse
 from autobiopsy.hardware.sim.needle_forces import NeedleForceConfig
@@ -124,6 +125,9 @@ class WorldConfig(Config):
         needle_forces: the needle–tissue force model (puncture, cutting, friction) acting on
             the tissue and, through the guide, on the probe; ``enabled: false`` turns it off
             (``sim-perfect``).
+        calibration: calibration targets set out in the world (a ChArUco board on the
+            table, a bead in the tissue; :mod:`~autobiopsy.hardware.sim.calibration_targets`);
+            none by default.
         tool: the nominal tool (CAD ``T_E_U``, ``T_E_C``); default
             :func:`~autobiopsy.hardware.sim.robot_urdf.sim_tool`.
         base_position_m: robot base position in PyBullet's world frame.
@@ -145,6 +149,7 @@ class WorldConfig(Config):
     contact: ContactConfig = Field(default_factory=ContactConfig)
     errors: ErrorModel = Field(default_factory=ErrorModel)
     needle_forces: NeedleForceConfig = Field(default_factory=NeedleForceConfig)
+    calibration: CalibrationTargets = Field(default_factory=CalibrationTargets)
     tool: ToolModel = Field(default_factory=robot_urdf.sim_tool)
     base_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     base_yaw_rad: float = 0.0
