@@ -110,6 +110,12 @@ class ReplayUltrasound(_SessionUser, UltrasoundSource):
         self.next_frame = 0
 
     def _close(self) -> None:
+        if self._session is not None and self._session.frames_loaded:
+            total = len(self._session.frames)
+            if 0 < self.next_frame < total:
+                self.context.log.warning(
+                    "replayed %d of the %d recorded frames: the replay's scan plan has fewer "
+                    "poses than the recorded run's", self.next_frame, total)
         self._drop_session()
 
     def frame(self) -> UltrasoundFrame:
@@ -123,7 +129,9 @@ class ReplayUltrasound(_SessionUser, UltrasoundSource):
         k = self.next_frame
         if k >= len(frames):
             raise DeviceTimeout(f"{self.session.folder}: the recording ended after "
-                                f"{len(frames)} frames", device=self.name)
+                                f"{len(frames)} frames (the replay's scan plan has more poses "
+                                "than the recorded run's: give the replay that run's stage "
+                                "settings, see its profile.yaml)", device=self.name)
         self.session.state_of("frame", k, self.name)
         self.next_frame += 1
         return frames.frame(k)

@@ -70,6 +70,11 @@ class ReplaySession:
         self.users = 0
 
     @property
+    def frames_loaded(self) -> bool:
+        """Whether :attr:`frames` has been read."""
+        return self._frames is not None
+
+    @property
     def frames(self) -> UltrasoundFrames:
         """The recorded ultrasound frames (read on first use)."""
         if self._frames is None:

@@ -58,6 +58,14 @@ def test_frames_and_arm_states_play_back_as_recorded(tmp_path):
             camera.capture()
 
 
+def test_a_replay_that_uses_fewer_frames_says_so(tmp_path, caplog):
+    record(tmp_path)
+    us, _, _ = rig(tmp_path)
+    with us:
+        us.frame()
+    assert "replayed 1 of the 3 recorded frames" in caplog.text
+
+
 def test_the_replay_world_gives_the_recorded_atlas(tmp_path):
     record(tmp_path)
     us, _, _ = rig(tmp_path)
