@@ -23,7 +23,7 @@ import numpy as np
 
 from autobiopsy.errors import ConfigError
 from autobiopsy.reporting import run_data
-from autobiopsy.reporting.page import Page, Section
+from autobiopsy.reporting.page import Page
 
 log = logging.getLogger(__name__)
 
@@ -340,8 +340,9 @@ def build_run_report(run_dir: str | Path) -> Page:
             fn()
         except Exception as exc:  # a damaged report.json field must not lose the page
             log.warning("report section %s not written: %s: %s", name, type(exc).__name__, exc)
-            Section.note(page.sections[-1] if page.sections else page.section(name),
-                         f"section {name} not written ({type(exc).__name__}: {exc})")
+            # every part opens its section first, so the last one is the part's own
+            last = page.sections[-1] if page.sections else page.section(name)
+            last.note(f"section {name} not written ({type(exc).__name__}: {exc})")
     return page
 
 
