@@ -209,10 +209,11 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
                      predicted_direction: FloatArray, *, corridor_px: float = 30.0,
                      max_angle_error_rad: float = 0.06, min_pixels: int = 40,
                      fit_length_px: float = 120.0, min_contrast: float = 55.0,
-                     seed: int = 0) -> NeedleLine | None:
+                     max_along_px: float | None = None, seed: int = 0) -> NeedleLine | None:
     """The needle's centre line in ``image`` (H, W), searched within ``corridor_px`` of the
     line through ``predicted_point`` along ``predicted_direction`` (pixels, direction towards
-    +y); None when no needle of at least ``min_pixels`` bright pixels is found.
+    +y) and, with ``max_along_px``, no further along it than that (the inserted needle's
+    length); None when no needle of at least ``min_pixels`` bright pixels is found.
 
     Steps: the image averaged along the predicted direction over 21 px (speckle averages out,
     a needle does not); in the corridor, the pixels brighter than midway between its median
@@ -236,6 +237,8 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
     across = rel_x * n0[0] + rel_y * n0[1]
     along = rel_x * d0[0] + rel_y * d0[1]
     corridor = (np.abs(across) <= corridor_px) & (along > 0) & (img > 0)
+    if max_along_px is not None:  # no further than the needle's tip (and a margin)
+        corridor &= along <= max_along_px
     # normalised: pixels outside the imaged sector (0) do not darken the needle's ends
     kernel = _line_kernel(d0, 21)
     inside = (img > 0).astype(np.float32)
@@ -452,7 +455,9 @@ class GuideCalibrator(Calibrator):
                     frame.image, _pivot_px(guide, frame.spacing_mm, frame.origin_px),
                     _direction_px(angle, frame.spacing_mm), corridor_px=cfg.corridor_px,
                     max_angle_error_rad=cfg.max_angle_error_rad, min_pixels=cfg.min_pixels,
-                    fit_length_px=cfg.fit_length_px, seed=k)
+                    fit_length_px=cfg.fit_length_px,
+                    max_along_px=1e3 * cfg.insertion_depth_m / min(frame.spacing_mm) + 20.0,
+                    seed=k)
                 if line is None:
                     reasons.append(f"view {k} ({math.degrees(angle):.1f}°): no needle found")
                     continue
