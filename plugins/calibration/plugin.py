@@ -18,4 +18,14 @@ def autobiopsy_components() -> list[ComponentSpec]:
                       factory="autobiopsy.plugins.calibration.hand_eye:HandEyeCalibrator",
                       summary="camera T_E^C: ChArUco board, cv2.calibrateHandEye + "
                               "reprojection refinement"),
+        ComponentSpec(kind="calibration", name="guide",
+                      config="autobiopsy.plugins.calibration.guide:GuideConfig",
+                      factory="autobiopsy.plugins.calibration.guide:make_guide_calibrator",
+                      summary="needle guide: 30-40 deg sweep, entry pixel regression, offset"),
+        ComponentSpec(kind="calibration", name="time-offset",
+                      config="autobiopsy.plugins.calibration.time_offset:TimeOffsetConfig",
+                      factory="autobiopsy.plugins.calibration.time_offset:"
+                              "make_time_offset_calibrator",
+                      summary="US frame latency: probe swayed over a target, lifted points "
+                              "agree"),
     ]
