@@ -108,3 +108,30 @@ def test_frames_of_another_size_stay_in_the_parts_and_replay(tmp_path):
     assert json.loads((folder / MANIFEST).read_text())["complete"]
     frames = read_ultrasound(folder)
     assert len(frames) == 3 and frames.frame(2).image.shape == (10, 12)
+
+
+def test_the_host_clock_is_used_when_both_streams_carry_it(tmp_path):
+    """A lab run: the arm's clock and the probe's differ; both carry host times."""
+    from tests.replay.recorded import frame
+
+    rng = np.random.default_rng(5)
+    rec = StreamRecorder()
+    rec.autobiopsy_step_started(step="scan", run_dir=str(tmp_path))
+    a = state(100.0, 0).model_copy(update={"host_time_s": 10.0})
+    b = state(101.0, 1).model_copy(update={"host_time_s": 11.0})
+    f0 = frame(0, 5000.0, rng).model_copy(update={"host_time_s": 9.5})
+    f1 = frame(1, 5000.9, rng).model_copy(update={  # a quarter of the way on the host clock
+        "host_time_s": 10.25, "probe_pose": TOOL.probe_pose(b.flange_pose)})  # engine's stamp
+    rec.autobiopsy_frame_acquired(frame=f0, arm_state=a, run_dir=str(tmp_path))
+    rec.autobiopsy_frame_acquired(frame=f1, arm_state=b, run_dir=str(tmp_path))
+    rec.autobiopsy_run_finished(report=SimpleNamespace(status="completed"),
+                                run_dir=str(tmp_path))
+    seq = read_ultrasound(tmp_path / "recording")
+    assert seq.meta[0]["probe_to_reference_mm"] is None  # before every arm state: INVALID
+    # no capture, so no tool recorded: T_E^U comes from the engine's stamp and the state
+    flange, inside = interpolate_pose([10.0, 11.0], [a.flange_pose.matrix,
+                                                     b.flange_pose.matrix], 10.25)
+    assert inside
+    expected = flange @ TOOL.T_E_U.matrix
+    expected[:3, 3] *= 1e3
+    assert np.allclose(np.asarray(seq.meta[1]["probe_to_reference_mm"]), expected, atol=1e-9)
