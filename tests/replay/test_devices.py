@@ -58,6 +58,14 @@ def test_frames_and_arm_states_play_back_as_recorded(tmp_path):
             camera.capture()
 
 
+def test_the_recording_folder_itself_may_be_named(tmp_path):
+    got = record(tmp_path)
+    us, arm, _ = rig(tmp_path / "recording")
+    with us, arm:
+        assert np.array_equal(us.frame().image, got["frames"][0].image)
+        assert arm.state().time_s == got["states"][0].time_s
+
+
 def test_a_replay_that_uses_fewer_frames_says_so(tmp_path, caplog):
     record(tmp_path)
     us, _, _ = rig(tmp_path)
