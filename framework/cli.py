@@ -126,7 +126,8 @@ def run(profile: str, out_dir: str | None, force: bool, seed: int | None,
             # live progress on stderr, only when the output is a terminal
             progress = RunProgress(err if out.is_terminal else None,
                                    title=f"{prof.name} (seed {prof.seed})",
-                                   max_lesions=prof.workflow.max_lesions)
+                                   max_lesions=prof.workflow.max_lesions,
+                                   min_support_frames=prof.workflow.min_support_frames)
             registry.pm.register(progress, name="run-progress")
             try:
                 with progress:

@@ -3,8 +3,10 @@ running, frame k of n during the scan with contact and detections so far, lesion
 the needles, the time elapsed and an estimate of the time left, on standard error with rich.
 
 The numbers come from the hooks alone: n is the ``scan_plan`` step's ``poses``, m the lesions
-the clusterer found (``autobiopsy_lesion_found``, at most ``workflow.max_lesions``), k the
-frames acquired and the ``needle[...]`` sub-steps started. The time left is that of the phase
+the clusterer found with enough support to be targeted (``autobiopsy_lesion_found``, seen in at
+least ``workflow.min_support_frames`` frames, at most ``workflow.max_lesions`` of them), k the
+frames acquired and the ``needle[...]`` sub-steps started for those lesions (the needles step
+skips the others at once). The time left is that of the phase
 with a count (the scan: frames left × the mean time per frame so far; the needles: lesions
 left × the mean time per lesion so far), unknown before the first frame or lesion is done.
 
@@ -65,7 +67,8 @@ class ProgressState:
             parts.append(f"lesion {self.lesion}/{self.lesions if self.lesions else '?'}")
         parts.append(f"elapsed {_clock(self.elapsed_s)}")
         if self.remaining_s is not None:
-            parts.append(f"~{_clock(self.remaining_s)} left in {self.step}")
+            phase = "the scan" if self.step == "scan" else "the needles"
+            parts.append(f"~{_clock(self.remaining_s)} left in {phase}")
         return " · ".join(parts)
 
 
@@ -81,21 +84,25 @@ class RunProgress:
         console: where to draw (standard error); nothing is drawn unless it is a terminal.
         title: shown before the state, e.g. ``sim-impedance (seed 7)``.
         max_lesions: the profile's ``workflow.max_lesions`` (bounds m).
+        min_support_frames: the profile's ``workflow.min_support_frames`` (a lesion seen in
+            fewer frames is not targeted, so not counted in m).
         clock: seconds, monotonic (a test passes its own).
     """
 
     def __init__(self, console: Console | None = None, title: str = "",
-                 max_lesions: int | None = None,
+                 max_lesions: int | None = None, min_support_frames: int = 0,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.console = console
         self.title = title
         self.max_lesions = max_lesions
+        self.min_support_frames = min_support_frames
         self.clock = clock
         self.states: list[ProgressState] = []
         self._state = ProgressState()
         self._t0 = clock()
         self._phase_t0: float | None = None
-        self._found = 0
+        self._seen: set[int] = set()
+        self._targets: set[int] = set()
         self._live: Any = None
 
     @property
@@ -156,6 +163,11 @@ class RunProgress:
             self._phase_t0 = self.clock()
             self._update(step=step, frame=0, in_contact=0, touching=None, detections=0)
         elif step.startswith("needle["):
+            label = step[len("needle["):].rstrip("]")
+            known = int(label) if label.lstrip("-").isdigit() else None
+            if known in self._seen and known not in self._targets:
+                self._update(step=step)  # skipped at once: too little support
+                return
             if self._state.lesion == 0:
                 self._phase_t0 = self.clock()
             self._update(step=step, lesion=self._state.lesion + 1)
@@ -182,11 +194,13 @@ class RunProgress:
                      detections=s.detections + len(detections))
 
     @hookimpl
-    def autobiopsy_lesion_found(self) -> None:
-        """One more lesion to target (at most ``max_lesions``)."""
-        self._found += 1
-        m = self._found if self.max_lesions is None else min(self._found, self.max_lesions)
-        self._update(lesions=m)
+    def autobiopsy_lesion_found(self, lesion: Any) -> None:
+        """One more lesion; a target when seen in enough frames (at most ``max_lesions``)."""
+        self._seen.add(int(lesion.label))
+        if int(getattr(lesion, "support_frames", 0)) >= self.min_support_frames:
+            self._targets.add(int(lesion.label))
+        m = len(self._targets)
+        self._update(lesions=m if self.max_lesions is None else min(m, self.max_lesions))
 
     @hookimpl
     def autobiopsy_run_finished(self) -> None:

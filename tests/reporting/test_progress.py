@@ -7,6 +7,7 @@ import io
 import itertools
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from rich.console import Console
@@ -53,7 +54,7 @@ def test_progress_line_and_estimate() -> None:
     s = ProgressState(step="scan", frame=12, frames=131, in_contact=9, detections=1,
                       elapsed_s=75.4, remaining_s=610.0)
     assert s.line() == ("scan · frame 12/131 · contact, 75 % so far · 1 detection · "
-                        "elapsed 1:15 · ~10:10 left in scan")
+                        "elapsed 1:15 · ~10:10 left in the scan")
     assert replace(s, touching=False).line().startswith("scan · frame 12/131 · NO CONTACT, 75 %")
     n = ProgressState(step="needle[3]", frame=131, frames=131, in_contact=131, touching=True,
                       detections=44,
@@ -61,16 +62,20 @@ def test_progress_line_and_estimate() -> None:
     assert n.line() == ("needle[3] · frame 131/131 · in contact, 100 % so far · "
                         "44 detections · lesion 2/4 · elapsed 60:00")
     now = [0.0]
-    p = RunProgress(None, max_lesions=2, clock=lambda: now[0])
+    p = RunProgress(None, max_lesions=2, min_support_frames=2, clock=lambda: now[0])
+    for label, support in ((0, 5), (1, 3), (2, 4), (3, 1)):
+        p.autobiopsy_lesion_found(SimpleNamespace(label=label, support_frames=support))
+    # lesion 3 (seen once) is not a target; of three targets, max_lesions allows two
+    assert (p.states[-1].lesion, p.states[-1].lesions) == (0, 2)
     p.autobiopsy_step_started("needle[0]")  # the needles' clock starts at 0
-    p.autobiopsy_lesion_found()
-    p.autobiopsy_lesion_found()
-    p.autobiopsy_lesion_found()  # a third lesion beyond max_lesions is not targeted
-    assert (p.states[-1].lesion, p.states[-1].lesions, p.states[-1].remaining_s) == (1, 2, None)
+    assert (p.states[-1].lesion, p.states[-1].remaining_s) == (1, None)
     now[0] = 20.0
+    p.autobiopsy_step_started("needle[3]")  # skipped at once: not counted
+    assert p.states[-1].lesion == 1
     p.autobiopsy_step_started("needle[1]")  # one lesion took 20 s, this one is left
     assert (p.states[-1].lesion, p.states[-1].remaining_s) == (2, 20.0)
-    assert p.states[-1].line().endswith("lesion 2/2 · elapsed 0:20 · ~0:20 left in needle[1]")
+    assert p.states[-1].line().endswith("lesion 2/2 · elapsed 0:20 · ~0:20 left in the "
+                                        "needles")
 
 
 def test_nothing_is_drawn_without_a_terminal(write_profile: Any, tmp_path: Path) -> None:
