@@ -203,7 +203,7 @@ def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 80
     return centre
 
 
-def _bright_centroid(img: NDArray[np.float32], near_px: FloatArray, window_px: float,
+def _bright_centroid(img: NDArray[Any], near_px: FloatArray, window_px: float,
                      min_pixels: int) -> FloatArray | None:
     h, w = img.shape
     x0, y0 = (float(v) for v in near_px)
