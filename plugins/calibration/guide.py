@@ -79,7 +79,9 @@ class GuideConfig(Config):
     Attributes:
         probe_point_m: where the probe's face centre is put (B), pointing straight down
             (``-z`` of B), in a water bath, agar or the phantom's agar block: the needle must
-            be in a uniform, weakly echoic medium at each angle.
+            be in a uniform, weakly echoic medium at each angle, and the face coupled on the
+            guide's side. Default: flat skin 5 mm deep in ``profiles/sim-calibration.yaml``'s
+            mannequin, beside its targets.
         yaw_rad: the probe's turn about the vertical (its x axis from base x).
         start_deg, stop_deg, step_deg: the sweep (paper: 30° to 40° in 1° steps).
         insertion_depth_m: how far the needle is inserted at each angle, from the pivot (short:
@@ -92,7 +94,7 @@ class GuideConfig(Config):
         min_pixels: fewest bright needle pixels for a frame to count.
     """
 
-    probe_point_m: tuple[float, float, float] = (0.50, 0.09, 0.186)
+    probe_point_m: tuple[float, float, float] = (0.64, 0.063, 0.186)
     yaw_rad: float = 0.0
     start_deg: float = Field(default=30.0, ge=0.0, le=89.0)
     stop_deg: float = Field(default=40.0, ge=0.0, le=89.0)

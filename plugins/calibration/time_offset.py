@@ -50,7 +50,8 @@ class TimeOffsetConfig(Config):
 
     Attributes:
         target_m: the point target's position (B), roughly: the probe is put over it and the
-            image searched around it (the estimate does not use it otherwise).
+            image searched around it (the estimate does not use it otherwise). Default: a
+            foam target of ``profiles/sim-calibration.yaml``'s phantom.
         depth_m: how deep below the probe face the target is imaged (the probe's face goes to
             ``target_m`` + ``depth_m`` along +z of B, pointing down).
         yaw_rad: the probe's turn about the vertical.
@@ -63,8 +64,8 @@ class TimeOffsetConfig(Config):
         min_views: fewest frames with the target found.
     """
 
-    target_m: tuple[float, float, float] = (0.50, 0.10, 0.119)
-    depth_m: float = Field(default=0.07, gt=0.005, le=0.15)
+    target_m: tuple[float, float, float] = (0.581, 0.063, 0.132)
+    depth_m: float = Field(default=0.054, gt=0.005, le=0.15)
     yaw_rad: float = 0.0
     amplitude_m: float = Field(default=0.008, gt=0.0, le=0.03)
     period_s: float = Field(default=1.0, gt=0.1, le=20.0)

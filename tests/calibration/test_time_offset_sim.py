@@ -29,7 +29,7 @@ def test_recovers_the_injected_latency_on_the_simulated_rig(latency_s: float) ->
         for dev in rig.devices():
             dev.connect()
         world = rig.world
-        lesion = min(world.lesions_truth(), key=lambda les: les.center[2])  # the shallowest
+        lesion = min(world.lesions_truth(), key=lambda les: les.center[2])  # the deepest
         skin = float(world.phantom.skin_height(lesion.center[None, :2])[0])
         config = TimeOffsetConfig(target_m=tuple(lesion.center),
                                   depth_m=skin - 0.004 - float(lesion.center[2]))
