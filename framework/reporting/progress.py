@@ -7,8 +7,8 @@ the clusterer found with enough support to be targeted (``autobiopsy_lesion_foun
 least ``workflow.min_support_frames`` frames, at most ``workflow.max_lesions`` of them), k the
 frames acquired and the ``needle[...]`` sub-steps started for those lesions (the needles step
 skips the others at once). The time left is that of the phase
-with a count (the scan: frames left × the mean time per frame so far; the needles: lesions
-left × the mean time per lesion so far), unknown before the first frame or lesion is done.
+with a count (the scan: frames left × the mean time between frames so far, from the second
+frame on; the needles: lesions left × the mean time per lesion so far, from the second on).
 
 :class:`RunProgress` always records the sequence of states (:attr:`RunProgress.states`); it
 draws only when given a console that is a terminal, so a run whose output goes to a file or a
@@ -149,8 +149,9 @@ class RunProgress:
         if self._phase_t0 is None:
             return None
         spent = now - self._phase_t0
-        if s.step == "scan" and s.frames and s.frame:
-            return spent / s.frame * max(s.frames - s.frame, 0)
+        if s.step == "scan" and s.frames and s.frame > 1:
+            # the clock started at the first frame (the approach to the skin is not a frame)
+            return spent / (s.frame - 1) * max(s.frames - s.frame, 0)
         if s.step.startswith("needle") and s.lesions and s.lesion > 1:
             return spent / (s.lesion - 1) * max(s.lesions - s.lesion + 1, 0)
         return None
@@ -160,7 +161,7 @@ class RunProgress:
     def autobiopsy_step_started(self, step: str) -> None:
         """A step or sub-step starts: the scan and the needles start their clocks."""
         if step == "scan":
-            self._phase_t0 = self.clock()
+            self._phase_t0 = None  # started by the first frame
             self._update(step=step, frame=0, in_contact=0, touching=None, detections=0)
         elif step.startswith("needle["):
             label = step[len("needle["):].rstrip("]")
@@ -188,6 +189,8 @@ class RunProgress:
     def autobiopsy_frame_acquired(self, frame: Any, detections: list[Any]) -> None:
         """One more frame, with its contact and detections."""
         s = self._state
+        if s.frame == 0:
+            self._phase_t0 = self.clock()
         touching = None if frame.in_contact is None else bool(frame.in_contact)
         self._update(frame=s.frame + 1, in_contact=s.in_contact + int(bool(touching)),
                      touching=touching,

@@ -46,7 +46,8 @@ def test_a_run_goes_through_the_expected_states(write_profile: Any, tmp_path: Pa
     # frames planned known once scan_plan finished; remaining time from the frames so far
     assert all(s.frames is None for s in progress.states[:10])
     left = [s.remaining_s for s in progress.states if s.step == "scan"]
-    assert left[0] is None and left[-1] == 0.0 and left[1] is not None and left[1] > left[2]
+    # from the second frame on: the time between frames × the frames left
+    assert left[:2] == [None, None] and left[2] is not None and left[2] > 0 and left[3] == 0.0
     assert [s.elapsed_s for s in progress.states] == sorted(s.elapsed_s for s in progress.states)
 
 
