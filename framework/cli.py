@@ -159,6 +159,9 @@ def run(profile: str, out_dir: str | None, force: bool, seed: int | None,
         out.print(f"lesion {res.lesion_label}{by}: targeting error {res.error_m * 1e3:.2f} mm "
                   f"({'hit' if res.hit else 'miss'})")
     out.print(f"run folder: {engine.run_dir}")
+    if (engine.run_dir / "report.html").is_file():
+        out.print(f"run page: {engine.run_dir / 'report.html'} (open it in a browser)",
+                  soft_wrap=True, highlight=False)
     if report.status in ("failed", "interrupted"):
         err.print(f"[red]{report.status}[/red] in step {report.failed_step}: "
                   f"{report.error_type}: {escape(report.error or '')}")

@@ -58,6 +58,7 @@ def test_the_run_command_writes_a_self_contained_page(fake_run: tuple[Path, Resu
     assert "\x1b" not in res.output and "\r" not in res.output and "elapsed" not in res.output
     assert "fake: completed" in res.output and "run folder:" in res.output
     page = run_dir / "report.html"
+    assert f"\nrun page: {page} (open it in a browser)\n" in res.output
     scan = scan_page(page)
     assert scan.problems == []
     assert len(scan.images) == 6 and all(w > 100 and h > 100 for w, h in scan.images)
