@@ -26,6 +26,7 @@ if TYPE_CHECKING:
         Insertion,
         Lesion,
         RGBDCapture,
+        ScanPath,
         StepRecord,
         TargetingResult,
         TrialReport,
@@ -84,6 +85,12 @@ def autobiopsy_capture_acquired(
 def autobiopsy_atlas_loaded(atlas: Atlas, run_id: str, run_dir: str) -> None:
     """The registration step loaded the atlas it registers to the capture (frame A, metres):
     the simulated patient's or a CT segmentation's."""
+
+
+@hookspec
+def autobiopsy_path_planned(path: ScanPath, run_id: str, run_dir: str) -> None:
+    """The scan planner planned the scan path (probe poses ``T_B^U`` in B, metres, with the
+    sweep and index of each), before the scan pre-flight and the scan."""
 
 
 @hookspec

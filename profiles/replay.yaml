@@ -22,5 +22,7 @@ devices:
     params:
       path: null               # PLACEHOLDER: the --record run folder (RUN or RUN/recording)
   needle_driver: {plugin: replay}
+stages:
+  planner: {plugin: replay}  # the recorded scan path; multi-sweep re-plans from the replayed capture
 workflow:
   stop_after: export

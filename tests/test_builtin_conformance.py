@@ -43,7 +43,11 @@ def sim_world() -> Iterator[Any]:
 #: the needle in frames, so without any it honestly reports the needle not visible (its
 #: distance checks are in tests/evaluation/test_us_needle.py).
 EXPECTED_FAILED = {("evaluator", "us-needle"): {
-    "check_evaluator_known_distance": "measures the needle in US frames; the check gives none"}}
+    "check_evaluator_known_distance": "measures the needle in US frames; the check gives none"},
+    # plays back a --record run's scan path, whatever the patch (tests/replay test it)
+    ("planner", "replay"): {
+        "check_planner_poses_into_skin": "returns a recorded path; the check gives no recording",
+        "check_planner_deterministic": "returns a recorded path; the check gives no recording"}}
 
 
 @parametrize_with_checks(STAGES, registry=_REG,

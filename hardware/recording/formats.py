@@ -22,6 +22,8 @@
   (:func:`autobiopsy.hardware.realsense.recording.record_captures`).
 - ``atlas.json``: the atlas the registration step loaded (an :class:`~autobiopsy.model.Atlas`
   record, the atlas JSON file ``workflow.atlas`` takes).
+- ``scan_path.json``: the scan path the planner planned (a :class:`~autobiopsy.model.ScanPath`
+  record: probe poses ``T_B^U`` in metres, sweep and index of each).
 - ``recording.json``: the manifest: format version, the arm's nominal tool model, the files.
 
 Probe poses in the sequence are interpolated from the arm states at the frame's timestamp
@@ -45,16 +47,35 @@ from autobiopsy.errors import ProtocolError
 from autobiopsy.model import Pose, UltrasoundFrame
 
 __all__ = [
-    "ARM_STATES", "ATLAS", "FORMAT", "FRAMES_META", "FRAMES_RAW", "MANIFEST", "SEQ_NRRD",
-    "ArmStateLine", "JsonLinesWriter", "RecordingError", "UltrasoundFrames",
-    "UltrasoundSequenceWriter", "arm_state_from_json", "arm_state_to_json", "camera_file",
-    "image_to_probe_mm", "interpolate_pose", "read_arm_states", "read_json_lines",
-    "read_manifest", "read_ultrasound", "write_seq_nrrd",
+    "ARM_STATES",
+    "ATLAS",
+    "FORMAT",
+    "FRAMES_META",
+    "FRAMES_RAW",
+    "MANIFEST",
+    "SCAN_PATH",
+    "SEQ_NRRD",
+    "ArmStateLine",
+    "JsonLinesWriter",
+    "RecordingError",
+    "UltrasoundFrames",
+    "UltrasoundSequenceWriter",
+    "arm_state_from_json",
+    "arm_state_to_json",
+    "camera_file",
+    "image_to_probe_mm",
+    "interpolate_pose",
+    "read_arm_states",
+    "read_json_lines",
+    "read_manifest",
+    "read_ultrasound",
+    "write_seq_nrrd",
 ]
 
 FORMAT = "autobiopsy-recording/1"
 MANIFEST = "recording.json"
 ATLAS = "atlas.json"
+SCAN_PATH = "scan_path.json"
 ARM_STATES = "arm_states.jsonl"
 SEQ_NRRD = "ultrasound.seq.nrrd"
 FRAMES_RAW = "ultrasound.frames.u8"

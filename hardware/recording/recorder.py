@@ -24,6 +24,7 @@ from autobiopsy.hardware.recording.formats import (
     ATLAS,
     FORMAT,
     MANIFEST,
+    SCAN_PATH,
     SEQ_NRRD,
     JsonLinesWriter,
     UltrasoundSequenceWriter,
@@ -31,7 +32,7 @@ from autobiopsy.hardware.recording.formats import (
     camera_file,
     interpolate_pose,
 )
-from autobiopsy.model import Atlas, RGBDCapture, TrialReport, UltrasoundFrame
+from autobiopsy.model import Atlas, RGBDCapture, ScanPath, TrialReport, UltrasoundFrame
 from autobiopsy.tool import ToolModel
 
 __all__ = ["RECORDING_DIR", "StreamRecorder", "open_recorder"]
@@ -69,6 +70,7 @@ class StreamRecorder:
         self._captures: list[str] = []
         self._frames = 0
         self._atlas: str | None = None
+        self._scan_path: str | None = None
 
     # --- files ----------------------------------------------------------------------------
     def _open(self, run_dir: str) -> Path:
@@ -81,7 +83,7 @@ class StreamRecorder:
         self._arm = JsonLinesWriter(folder / ARM_STATES)
         self._us = UltrasoundSequenceWriter(folder)
         self._states, self._tool, self._captures, self._frames = [], None, [], 0
-        self._atlas = None
+        self._atlas, self._scan_path = None, None
         self._write_manifest(complete=False, status=None)
         return folder
 
@@ -91,6 +93,7 @@ class StreamRecorder:
             "format": FORMAT, "complete": complete, "run_status": status,
             "tool": None if self._tool is None else self._tool.model_dump(mode="json"),
             "arm_states": ARM_STATES, "captures": list(self._captures), "atlas": self._atlas,
+            "scan_path": self._scan_path,
             "ultrasound": "ultrasound.seq.nrrd", "frames": self._frames,
         }
         tmp = self.folder / (MANIFEST + ".part")
@@ -148,6 +151,16 @@ class StreamRecorder:
         tmp.write_text(atlas.model_dump_json(), encoding="utf-8")
         tmp.replace(folder / ATLAS)
         self._atlas = ATLAS
+        self._write_manifest(complete=False, status=None)
+
+    @hookimpl
+    def autobiopsy_path_planned(self, path: ScanPath, run_dir: str) -> None:
+        """Keep the planned scan path as ``scan_path.json`` (a ``ScanPath`` record)."""
+        folder = self._open(run_dir)
+        tmp = folder / (SCAN_PATH + ".part")
+        tmp.write_text(path.model_dump_json(), encoding="utf-8")
+        tmp.replace(folder / SCAN_PATH)
+        self._scan_path = SCAN_PATH
         self._write_manifest(complete=False, status=None)
 
     @hookimpl

@@ -14,7 +14,15 @@ import numpy as np
 from autobiopsy import transforms as tf
 from autobiopsy.devices import ArmState
 from autobiopsy.hardware.recording.recorder import StreamRecorder
-from autobiopsy.model import Atlas, PointCloud, Pose, RGBDCapture, SurfaceMesh, UltrasoundFrame
+from autobiopsy.model import (
+    Atlas,
+    PointCloud,
+    Pose,
+    RGBDCapture,
+    ScanPath,
+    SurfaceMesh,
+    UltrasoundFrame,
+)
 from autobiopsy.tool import ToolModel
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -44,6 +52,12 @@ def atlas() -> Atlas:
     return Atlas(skin=mesh, organs={"liver": mesh}, keypoints={"navel": np.zeros(3)})
 
 
+def scan_path(n: int) -> ScanPath:
+    """``n`` poses in two sweeps, probe z down."""
+    poses = np.stack([tf.make(tf.rotx(np.pi), [0.6 + 0.01 * k, 0.0, 0.1]) for k in range(n)])
+    return ScanPath(poses=poses, sweep=np.arange(n) % 2, index=np.arange(n) // 2)
+
+
 def frame(k: int, t: float, rng: np.random.Generator) -> UltrasoundFrame:
     return UltrasoundFrame(image=rng.integers(0, 256, (32, 40), dtype=np.uint8), timestamp=t,
                            index=k, in_contact=True, spacing_mm=(0.25, 0.2),
@@ -61,6 +75,7 @@ def record(run_dir: Path, n_frames: int = 3, *, finish: bool = True,
     rec.autobiopsy_capture_acquired(capture=cap, arm_state=state(1.0, 0), tool=TOOL,
                                     run_dir=str(run_dir))
     rec.autobiopsy_atlas_loaded(atlas=atlas(), run_dir=str(run_dir))
+    rec.autobiopsy_path_planned(path=scan_path(n_frames), run_dir=str(run_dir))
     frames, states = [], []
     for k in range(n_frames):
         f, s = frame(k, 2 * k + 1.5, rng), state(2 * k + 2.0, k + 1)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from autobiopsy.context import BuildContext
-from autobiopsy.errors import ConfigError, DeviceFault, DeviceTimeout
+from autobiopsy.errors import ConfigError, DeviceFault, DeviceTimeout, PlanningFailed
 from autobiopsy.hardware.recording.formats import SEQ_NRRD, RecordingError
 from autobiopsy.hardware.replay.config import ReplayArmConfig, ReplayConfig
 from autobiopsy.hardware.replay.devices import (
@@ -17,8 +17,10 @@ from autobiopsy.hardware.replay.devices import (
     ReplayUltrasound,
     make_ultrasound,
 )
+from autobiopsy.hardware.replay.planner import ReplayPlanner
 from autobiopsy.hardware.replay.world import ReplayWorld
-from tests.replay.recorded import ROOT, TOOL, atlas, record
+from autobiopsy.testing import samples
+from tests.replay.recorded import ROOT, TOOL, atlas, record, scan_path
 
 
 def rig(path: object) -> tuple[ReplayUltrasound, ReplayArm, ReplayCamera]:
@@ -124,3 +126,17 @@ def test_an_arm_without_a_recording_says_what_to_set():
     arm = ReplayArm(ReplayArmConfig(), BuildContext(slot="arm"))
     with arm, pytest.raises(RecordingError, match=r"devices\.ultrasound\.params\.path"):
         arm.state()
+
+
+def test_the_replay_planner_returns_the_recorded_path(tmp_path):
+    record(tmp_path, n_frames=4)
+    us, _, _ = rig(tmp_path)
+    planner = ReplayPlanner(ReplayConfig(), BuildContext(world=us.context.world))
+    got = planner.plan(samples.skin_patch())
+    want = scan_path(4)
+    assert np.array_equal(got.poses, want.poses) and np.array_equal(got.sweep, want.sweep)
+    (tmp_path / "recording" / "scan_path.json").unlink()
+    with pytest.raises(PlanningFailed, match=r"scan_path\.json: missing"):
+        planner.plan(samples.skin_patch())
+    with pytest.raises(PlanningFailed, match="no recording"):
+        ReplayPlanner(ReplayConfig(), BuildContext()).plan(samples.skin_patch())

@@ -34,6 +34,7 @@ def test_the_recording_holds_every_stream(tmp_path):
     assert manifest["complete"] and manifest["run_status"] == "completed"
     assert manifest["captures"] == ["camera_000.db3"] and manifest["frames"] == 3
     assert manifest["atlas"] == "atlas.json" and (folder / "atlas.json").is_file()
+    assert manifest["scan_path"] == "scan_path.json" and (folder / "scan_path.json").is_file()
     assert manifest["tool"] == TOOL.model_dump(mode="json")
     lines = read_arm_states(folder / "arm_states.jsonl")
     assert [(x.event, x.index) for x in lines] == [("capture", 0), ("frame", 0), ("frame", 1),

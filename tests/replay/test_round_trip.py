@@ -20,8 +20,9 @@ from autobiopsy.hardware.recording.recorder import StreamRecorder
 from autobiopsy.profiles import load_profile
 
 ROOT = Path(__file__).resolve().parents[2]
-SHORT = ["stages.planner.params.sweeps=2", "workflow.stop_after=clustering",
-         "workflow.save_frames=none", "workflow.volume_voxel_mm=0"]
+WORKFLOW = ["workflow.stop_after=clustering", "workflow.save_frames=none",
+            "workflow.volume_voxel_mm=0"]
+SHORT = ["stages.planner.params.sweeps=2", *WORKFLOW]
 
 
 @pytest.mark.slow
@@ -44,10 +45,11 @@ def test_a_recorded_run_replays_to_bit_identical_lesions(tmp_path):
     assert header["sizes"][0] == original.frames and header["kinds"][0] == "list"
 
     replay = Engine(load_profile(ROOT / "profiles" / "replay.yaml", registry,
-                                 overrides=[*SHORT, f"devices.ultrasound.params.path="
+                                 overrides=[*WORKFLOW, f"devices.ultrasound.params.path="
                                                     f"{tmp_path / 'run'}"]),
                     out_dir=tmp_path / "replay", registry=registry).run()
     assert replay.status == "partial", (replay.failed_step, replay.error)
+    # the replay planner plays the recorded scan path: the same waypoints, frames and sweeps
     assert replay.frames == original.frames
     assert len(replay.lesions) == len(original.lesions)
     for a, b in zip(original.lesions, replay.lesions, strict=True):

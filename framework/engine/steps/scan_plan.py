@@ -18,4 +18,6 @@ class PlanScan(Step):
     def run(self, ctx: StepContext) -> dict[str, Any]:
         path = ctx.rig.one("planner").plan(ctx.data["patch"])
         ctx.data["path"] = path
+        ctx.notify("autobiopsy_path_planned", path=path, run_id=ctx.run_id,
+                   run_dir=str(ctx.run_dir))
         return {"poses": len(path), "sweeps": len(set(path.sweep.tolist()))}
