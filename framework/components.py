@@ -156,6 +156,11 @@ class ComponentSpec:
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"ComponentSpec is immutable (cannot set {name!r})")
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # pickle and copy rebuild through __init__ (a reference stays a reference)
+        return (_restore_spec, (self.kind, self.name, self._config, self._factory,
+                                self.summary, self._plugin))
+
     def __repr__(self) -> str:
         return (f"ComponentSpec(kind={self.kind!r}, name={self.name!r}, "
                 f"config={self.config_ref!r}, factory={self.factory_ref!r}, "
@@ -227,6 +232,14 @@ class ComponentSpec:
                                   f"{self._factory!r} is {value!r}, not callable")
             object.__setattr__(self, "_factory", value)
         return value
+
+
+def _restore_spec(kind: str, name: str, config: type[BaseModel] | str, factory: Factory | str,
+                  summary: str, plugin: str) -> ComponentSpec:
+    """A :class:`ComponentSpec` from its pickled fields (``__reduce__``)."""
+    spec = ComponentSpec(kind, name, config, factory, summary)
+    object.__setattr__(spec, "_plugin", plugin)
+    return spec
 
 
 @dataclass(frozen=True)

@@ -82,3 +82,17 @@ def test_specs_are_immutable() -> None:
                          "tests._lazy_target:LazyDetector")
     with pytest.raises(AttributeError, match="immutable"):
         spec.name = "y"  # type: ignore[misc]
+
+
+def test_specs_pickle_and_copy_keeping_references_lazy() -> None:
+    import copy
+    import pickle
+
+    from tests._lazy_target import LazyConfig
+
+    lazy = ComponentSpec("detector", "x", "tests._lazy_target:LazyConfig",
+                         "tests._lazy_target:LazyDetector", "s")
+    again = pickle.loads(pickle.dumps(lazy))
+    assert again == lazy and not again.resolved
+    eager = ComponentSpec("detector", "x", LazyConfig, "tests._lazy_target:LazyDetector")
+    assert copy.deepcopy(eager) == eager and copy.copy(eager).config is LazyConfig
