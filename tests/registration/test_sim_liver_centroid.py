@@ -43,3 +43,16 @@ def test_generic_atlas_in_plane_within_1_mm_depth_at_the_shape_floor(tmp_path: P
 def test_atlas_of_the_phantoms_own_shape_within_1_mm(tmp_path: Path) -> None:
     off = _offset_mm(tmp_path, "world.params.phantom.atlas.own_shape=true")
     assert np.linalg.norm(off) <= 1.0, off
+
+
+@pytest.mark.slow
+def test_the_default_camera_view_holds_every_marker_on_randomised_phantom_2_seed_1(
+        tmp_path: Path) -> None:
+    # Issue 11: with the view at y 0.10 m (image's long side across the body) the navel marker
+    # sat on the image's bottom edge; the default error model's camera pose then put it out of
+    # the image in this run (KeypointsNotFound), and cut it in others.
+    prof = load_profile(ROOT / "profiles/sim-impedance.yaml",
+                        overrides=["workflow.stop_after=keypoints", "workflow.save_frames=none",
+                                   "world.params.phantom_seed=2", "seed=1"])
+    report = Engine(prof, out_dir=tmp_path / "run").run()
+    assert report.status == "partial", report.error
