@@ -30,7 +30,8 @@ def test_any_source_string_is_one_of_three_forms_or_refused(source):
         cfg = RealSenseConfig(source=source)
     except ValidationError:
         return
-    forms = (cfg.source == "live", cfg.serial is not None, cfg.recording is not None)
+    forms = (cfg.source == "live", cfg.source == "world",  # world: filled in by the rig
+             cfg.serial is not None, cfg.recording is not None)
     assert sum(forms) == 1
     if cfg.recording is not None:
         assert cfg.recording.suffix in (".db3", ".bag")
