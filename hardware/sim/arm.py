@@ -267,7 +267,10 @@ class SimArm(Arm):
             # (the iiwa estimates the external wrench from its joint torques)
             f, pt = reaction
             wrench[:3] += f
-            wrench[3:] += np.cross(pt - tip, f)
+            # (pt − tip) × f on plain floats, the same products and differences bit for bit:
+            # np.cross on 3-vectors costs >10× as much (3 % of the needle step's samples)
+            (ax, ay, az), (bx, by, bz) = (pt - tip).tolist(), f.tolist()
+            wrench[3:] += (ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx)
         tx, ty, tz = contact.force_b.tolist()
         self._max_force = max(self._max_force, (tx * tx + ty * ty + tz * tz) ** 0.5)
         return _Sample(time_s=world.time_s, q=q, dq=dq, tau=tau, T_B_E=T_B_E, wrench=wrench,
