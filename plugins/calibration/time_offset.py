@@ -50,8 +50,11 @@ class TimeOffsetConfig(Config):
 
     Attributes:
         target_m: the point target's position (B), roughly: the probe is put over it and the
-            image searched around it (the estimate does not use it otherwise). Default: a
-            foam target of ``profiles/sim-calibration.yaml``'s phantom.
+            image searched around it (the estimate does not use it otherwise). Default: under
+            the flat middle of ``profiles/sim-calibration.yaml``'s mannequin, 40 mm deep (put
+            the simulated bead there: docs/calibration.md). A bead, not a large lesion: a
+            17 mm foam target's centroid moves with its own shadow and the window (37 ms
+            found for 50).
         depth_m: how deep below the probe face the target is imaged (the probe's face goes to
             ``target_m`` + ``depth_m`` along +z of B, pointing down).
         yaw_rad: the probe's turn about the vertical.
@@ -64,8 +67,8 @@ class TimeOffsetConfig(Config):
         min_views: fewest frames with the target found.
     """
 
-    target_m: tuple[float, float, float] = (0.581, 0.063, 0.132)
-    depth_m: float = Field(default=0.054, gt=0.005, le=0.15)
+    target_m: tuple[float, float, float] = (0.64, 0.0, 0.15)
+    depth_m: float = Field(default=0.037, gt=0.005, le=0.15)
     yaw_rad: float = 0.0
     amplitude_m: float = Field(default=0.008, gt=0.0, le=0.03)
     period_s: float = Field(default=1.0, gt=0.1, le=20.0)
@@ -74,7 +77,7 @@ class TimeOffsetConfig(Config):
     search_s: float = Field(default=0.2, gt=0.0, le=2.0)
     grid_step_s: float = Field(default=0.01, gt=0.0, le=0.5)
     tolerance_s: float = Field(default=1e-4, gt=0.0, le=0.01)
-    window_px: float = Field(default=80.0, gt=5.0, le=512.0)
+    window_px: float = Field(default=30.0, gt=5.0, le=512.0)
     min_views: int = Field(default=20, ge=5, le=10000)
 
 
@@ -184,7 +187,7 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
                          grid_cost_mm2=costs * 1e6)
 
 
-def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 80.0,
+def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 30.0,
                  min_pixels: int = 30, iterations: int = 4) -> FloatArray | None:
     """The centroid (x, y) of the bright target nearest ``near_px``: within ``window_px``,
     the pixels brighter than midway between the window's 5th percentile and its maximum

@@ -1,6 +1,6 @@
-"""The time-offset calibration on the simulated rig: the probe swayed over a foam target of
-the phantom recovers the ultrasound latency the error model injects, within 2 ms (0 and the
-default)."""
+"""The time-offset calibration on the simulated rig: the probe swayed over the bead (placed
+under the flat middle of the mannequin) recovers the ultrasound latency the error model
+injects, within 2 ms (0 and the default)."""
 
 from __future__ import annotations
 
@@ -20,19 +20,16 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("latency_s", [0.0, ErrorModel().ultrasound.latency_s])
 def test_recovers_the_injected_latency_on_the_simulated_rig(latency_s: float) -> None:
+    config = TimeOffsetConfig()  # the bead, put where the defaults look for it
     registry = default_registry()
     profile = load_profile("profiles/sim-calibration.yaml", registry, overrides=[
         f"world.params.errors={{ultrasound: {{latency_s: {latency_s}}}}}",
+        f"world.params.calibration.bead.position_m={list(config.target_m)}",
         "stages.controller={plugin: position}"])
     rig = build_rig(profile, registry)
     try:
         for dev in rig.devices():
             dev.connect()
-        world = rig.world
-        lesion = min(world.lesions_truth(), key=lambda les: les.center[2])  # the deepest
-        skin = float(world.phantom.skin_height(lesion.center[None, :2])[0])
-        config = TimeOffsetConfig(target_m=tuple(lesion.center),
-                                  depth_m=skin - 0.004 - float(lesion.center[2]))
         calibrator = TimeOffsetCalibrator(config, BuildContext(seed=0))
         result = calibrator.calibrate(rig, logging.getLogger("test"))
     finally:
@@ -40,4 +37,5 @@ def test_recovers_the_injected_latency_on_the_simulated_rig(latency_s: float) ->
     assert result.time_offset_s is not None
     assert abs(result.time_offset_s + latency_s) < 0.002
     assert result.views.used >= config.min_views
+    assert result.residual_after["rms_mm"] < 0.5
     assert result.residual_after["rms_mm"] <= result.residual_before["rms_mm"] + 1e-9
