@@ -22,6 +22,7 @@ from autobiopsy.hardware.realsense.camera import RealSenseCamera
 from autobiopsy.hardware.sim.camera import SimDepthCamera
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 from autobiopsy.kinematics import RobotModel
+from autobiopsy.preflight.bringup import check_devices
 from autobiopsy.profiles import load_profile
 from autobiopsy.transforms import look_at
 
@@ -56,6 +57,19 @@ def test_the_profile_points_the_real_adapters_at_the_worlds_emulators(rig):
     assert (us.config.host, us.config.port) == (world.plus.host, world.plus.port)
     assert camera.config.recording == world.recording and world.recording.is_file()
     assert camera.config.repeat
+
+
+def test_bring_up_reports_all_four_real_adapters_on_their_emulators():
+    """`autobiopsy devices profiles/emulated-lab.yaml`: each connects and gives its sample."""
+    reports = {r.slot: r for r in check_devices(load_profile(PROFILE), Registry())}
+    assert {s: r.plugin for s, r in reports.items()} == {
+        "arm": "kst-iiwa", "needle_driver": "dynamixel-ings", "ultrasound": "plus-igtl",
+        "camera": "realsense"}
+    assert all(r.ok for r in reports.values()), {s: r.error for s, r in reports.items()}
+    assert reports["ultrasound"].sample["image"] == [512, 512]
+    assert reports["camera"].sample["rgb"] == [480, 640]
+    assert reports["camera"].sample["cloud_points"] > 100_000
+    assert reports["ultrasound"].describe["device"] == "Image_Reference"
 
 
 def test_the_worlds_recording_is_taken_from_the_profiles_camera_view():
