@@ -38,6 +38,14 @@ acoustic shadows:
   candidates get refined and sector profiles, at most ``max_refined`` of them.) Accepted
   circles are refitted once more, locally, on a lightly denoised image (``fine_refine``,
   ``fine_sigma_mm``) for an unbiased centre and radius.
+* **Best radius, one slot per lesion** — the Hough step places centres better than radii
+  (a weak lesion's edge votes spread over a band of radii), so each Hough circle is
+  pre-screened at the radius within ``radius_search`` of its own where its whole-ring margins
+  are largest (:func:`best_radius`, one profile per candidate), and pre-screened circles whose
+  centre lies inside a stronger one are dropped before the ``max_refined`` cap
+  (``suppress_candidates``), so several circles on one strong lesion do not take every slot
+  of the frame. When a refined circle fails, the refined centre at its best radius and then
+  the pre-screened circle get the same test (``retest_alternatives``).
 * **Inside the image** — the disc and rings must lie mostly (``min_valid_fraction``) inside
   the imaged sector.
 
@@ -58,6 +66,7 @@ from autobiopsy.plugins.detection.circle_pipeline import (
 )
 from autobiopsy.plugins.detection.config import ChtCirConfig
 from autobiopsy.plugins.detection.refine import refine_circle
+from autobiopsy.plugins.detection.rings import BIN_PX, radial_profile
 
 
 def cir_margins(prep: Prepared, c: Candidate, delta: float) -> tuple[float, float]:
@@ -82,6 +91,36 @@ def sector_passes(prep: Prepared, c: Candidate, delta: float, margin_db: float,
     with np.errstate(invalid="ignore"):
         ok &= (w0 - a1 >= margin_db) & (w1 - a2 >= margin_db)
     return ok
+
+
+def best_radius(prep: Prepared, c: Candidate, delta: float, lo: float, hi: float,
+                r_min: float, r_max: float) -> tuple[float, float]:
+    """The radius in ``[max(lo·r, r_min), min(hi·r, r_max)]`` (working pixels) around ``c``'s
+    centre at which the whole-ring CIR margins are largest, and that margin
+    ``min(I(r) − a1, I(r + δ) − a2)`` in signed dB (``(c.r, −inf)`` if no radius is valid).
+
+    The Hough step places centres well but, in speckle, often misjudges radii (the edge votes
+    of a low-contrast lesion spread over a band of radii): one radial profile out to the
+    largest radius gives the margins at every radius at once, so a candidate is pre-screened
+    at its best radius rather than at the accumulator's."""
+    a, b = max(lo * c.r, r_min), min(hi * c.r, r_max)
+    if b < a:
+        return c.r, float("-inf")
+    prof = radial_profile(prep.level, prep.valid, (c.x, c.y), b + 2.0 * delta)
+    s = prof.sums[0] if prof.n_sectors == 1 else prof.sums.sum(axis=0)
+    n = prof.counts[0] if prof.n_sectors == 1 else prof.counts.sum(axis=0)
+    d = max(round(delta / BIN_PX), 1)
+    k = np.arange(max(round(a / BIN_PX), 1), min(round(b / BIN_PX), len(s) - 1 - 2 * d) + 1)
+    if k.size == 0:
+        return c.r, float("-inf")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc0, disc1 = s[k] / n[k], s[k + d] / n[k + d]
+        ring1 = (s[k + d] - s[k]) / (n[k + d] - n[k])
+        ring2 = (s[k + 2 * d] - s[k + d]) / (n[k + 2 * d] - n[k + d])
+        m = np.minimum(prep.db(disc0) - prep.db(ring1), prep.db(disc1) - prep.db(ring2))
+    m = np.where(np.isfinite(m), m, -np.inf)
+    i = int(np.argmax(m))
+    return float(k[i] * BIN_PX), float(m[i])
 
 
 def passes_cir(prep: Prepared, c: Candidate, delta: float, cfg: ChtCirConfig) -> bool:
@@ -138,22 +177,56 @@ class ChtCirDetector(CircleDetector):
         kept = []
         pre = cfg.prescreen_fraction * cfg.min_contrast_db
         screened: list[tuple[float, Candidate]] = []
+        px = prep.lengths
+        r_min, r_max = px.min_radius_px / prep.scale, px.max_radius_px / prep.scale
         for c in candidates:
+            if cfg.radius_search:
+                r, m = best_radius(prep, c, delta, *cfg.radius_search, r_min, r_max)
+                if m >= pre:  # pre-screen on the whole rings at the best radius
+                    screened.append((m, make_candidate(prep, c.x, c.y, r, delta)))
+                continue
             m1, m2 = cir_margins(prep, c, delta)
             if m1 >= pre and m2 >= pre:  # pre-screen on the whole rings (NaN fails)
                 screened.append((min(m1, m2), c))
         # Bounded work per frame: only the max_refined strongest are refined and tested.
         screened.sort(key=lambda mc: -mc[0])
+        if cfg.suppress_candidates:  # one slot per lesion: duplicates of it lose theirs
+            distinct: list[tuple[float, Candidate]] = []
+            for m, c in screened:
+                if all((c.x - k.x) ** 2 + (c.y - k.y) ** 2 >= max(c.r, k.r) ** 2
+                       for _, k in distinct):
+                    distinct.append((m, c))
+            screened = distinct
         for _, c in screened[: cfg.max_refined]:
             c2 = self._refined(prep, c, delta)
             if passes_cir(prep, c2, delta, cfg):
                 kept.append(c2)
+            elif cfg.retest_alternatives:
+                alt = self._alternative(prep, c, c2, delta, r_min, r_max)
+                if alt is not None:
+                    kept.append(alt)
         if cfg.suppress_overlaps and len(kept) > 1:
             kept = suppress_overlaps(kept, [min(cir_margins(prep, c, delta)) for c in kept])
         if kept and cfg.refine and cfg.fine_refine:
             fine = fine_image(prep, prep.lengths.fine_sigma_px)
             kept = [self._fine(prep, c, delta, fine) for c in kept]
         return kept
+
+    def _alternative(self, prep: Prepared, c: Candidate, c2: Candidate, delta: float,
+                     r_min: float, r_max: float) -> Candidate | None:
+        """When the refined circle ``c2`` of the pre-screened ``c`` fails the test: the first
+        of (``c2``'s centre at its best radius within −20 %…+25 %, ``c`` as pre-screened)
+        that passes, else None. On a weak lesion in speckle the edge refit can pick a wrong
+        edge (and shrink or shift the circle), while the Hough centre at its best radius was
+        right: both hypotheses get the same whole test (at most two extra profiles per
+        refined candidate)."""
+        cfg = self.config
+        r3, _ = best_radius(prep, c2, delta, 0.8, 1.25, r_min, r_max)
+        for x, y, r in ((c2.x, c2.y, r3), (c.x, c.y, c.r)):
+            c3 = make_candidate(prep, x, y, r, delta, cfg.sectors)
+            if passes_cir(prep, c3, delta, cfg):
+                return c3
+        return None
 
     def _fine(self, prep: Prepared, c: Candidate, delta: float,
               fine: np.ndarray) -> Candidate:

@@ -139,6 +139,16 @@ class ChtCirConfig(HoughConfig):
             first) are refined and tested per frame: bounds the work on frames full of
             circle-like structures.
         suppress_overlaps: drop a passing circle whose centre lies inside a stronger one.
+        radius_search: (lo, hi): each Hough circle is pre-screened at the radius in
+            ``[lo·r, hi·r]`` (within the searched radius range) where its whole-ring margins
+            are largest (:func:`.cht_cir.best_radius`); None: at the Hough radius.
+        suppress_candidates: before the ``max_refined`` cap, drop a pre-screened candidate
+            whose centre lies inside a stronger one (non-maximum suppression at the
+            candidates' own radii, so mm-scaled): several Hough circles on one strong lesion
+            no longer take every refinement slot of a frame.
+        retest_alternatives: when a refined circle fails the test, test the refined centre
+            at its best radius (−20 %…+25 %) and then the pre-screened Hough circle, and keep
+            the first that passes (:meth:`.cht_cir.ChtCirDetector._alternative`).
     """
 
     min_contrast_db: float = Field(default=2.5, ge=0.0)
@@ -155,3 +165,6 @@ class ChtCirConfig(HoughConfig):
     fine_refine: bool = True
     max_refined: int = Field(default=3, ge=1, le=64)
     suppress_overlaps: bool = True
+    radius_search: tuple[float, float] | None = (0.6, 1.8)
+    suppress_candidates: bool = True
+    retest_alternatives: bool = True
