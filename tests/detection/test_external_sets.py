@@ -78,9 +78,9 @@ def test_the_shipped_set_is_whole_and_small():
 
 
 def test_cht_cir_finds_the_bright_lesions_of_10_mm_and_more():
-    """Nearly all of the +10 dB ones and most of the +6 dB ones (``docs/results.md``: the
-    misses lie off axis, where the diverging wave images worst, or shallow), with few false
-    positives."""
+    """Nine in ten of them, +10 dB and +6 dB alike, with at most one false positive in
+    twenty detections (``docs/results.md``: the two misses lie 32–34 mm off axis, where the
+    single diverging wave images worst)."""
     det = autobiopsy.create("detector", "cht-cir")
     tp = fp = n = tp10 = n10 = 0
     for f, lesions in FRAMES:
@@ -95,9 +95,10 @@ def test_cht_cir_finds_the_bright_lesions_of_10_mm_and_more():
         strong = [les for les in big if les["contrast_db"] >= 10.0]
         tp10, n10 = tp10 + match(dets, strong, 5.0)[0], n10 + len(strong)
     assert n >= 6 and n10 >= 3
-    assert tp10 / n10 >= 0.8
-    assert tp / n >= 0.7
-    assert tp / max(tp + fp, 1) >= 0.9
+    assert tp10 / n10 >= 0.9
+    # the floor at what the detector reaches on the shipped set (19 of 21, 1 false positive)
+    assert tp / n >= 0.9
+    assert tp / max(tp + fp, 1) >= 0.95
 
 
 def test_hypoechoic_mode_finds_dark_lesions_the_default_mode_ignores():

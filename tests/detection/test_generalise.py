@@ -1,0 +1,72 @@
+"""The parts of ``cht-cir`` that carry it onto the external set's weak and crowded lesions
+(issue 13, item 2): the pre-screen at each Hough circle's best radius, one refinement slot per
+lesion, and the retest of a failed refit. Each is checked on the shipped PyMUST frames whose
+lesion it recovers (``docs/results.md``: "Where it fails, and why"), and on a synthetic disc."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import autobiopsy
+from autobiopsy.model import UltrasoundFrame
+from autobiopsy.plugins.detection.cht_cir import best_radius, cir_margins
+from autobiopsy.plugins.detection.circle_pipeline import make_candidate, prepare
+from tests.detection import synth
+
+SET = Path(__file__).resolve().parents[2] / "datasets" / "us_pymust"
+SPACING = (0.2, 0.2)
+
+
+def shipped(index: int) -> tuple[UltrasoundFrame, list[dict]]:
+    rec = json.loads((SET / f"frame_{index:03d}.json").read_text())
+    img = cv2.imread(str(SET / f"frame_{index:03d}.png"), cv2.IMREAD_GRAYSCALE)
+    bright = [les for les in rec["lesions"]
+              if les["polarity"] == "hyperechoic" and les["diameter_mm"] >= 10.0]
+    return UltrasoundFrame(image=img, spacing_mm=SPACING, index=index), bright
+
+
+def found(det, index: int) -> int:
+    """Bright ≥ 10 mm lesions of shipped frame ``index`` that ``det`` finds (centre within
+    0.5·r + 1 mm)."""
+    f, lesions = shipped(index)
+    dets = det.detect(f)
+    return sum(any(np.hypot(*(d.center_px - np.asarray(les["center_px"])))
+                   <= 0.5 * les["radius_px"] + 1.0 / SPACING[0] for d in dets)
+               for les in lesions)
+
+
+def test_best_radius_recovers_a_misjudged_hough_radius():
+    """A +8 dB disc of 8 mm radius in speckle, candidate at its centre with 65 % of its radius:
+    the best radius lies within 10 % of the disc's, with a larger margin than the given one."""
+    db = synth.speckle_db(5)
+    cx, cy, r_px = 256.0, 240.0, 40.0
+    db[synth.disc_mask(cx, cy, r_px)] += 8.0
+    img = synth.to_image(db)
+    det = autobiopsy.create("detector", "cht-cir")
+    prep = prepare(img, det.config, SPACING)
+    delta = prep.lengths.delta_px / prep.scale
+    wx, wy = prep.to_work(cx, cy)
+    c = make_candidate(prep, wx, wy, 0.65 * r_px / prep.scale, delta)
+    r, m = best_radius(prep, c, delta, 0.6, 1.8, prep.lengths.min_radius_px / prep.scale,
+                       prep.lengths.max_radius_px / prep.scale)
+    assert r * prep.scale == pytest.approx(r_px, rel=0.1)
+    assert m > min(cir_margins(prep, c, delta)) + 1.0
+
+
+@pytest.mark.parametrize(("switch", "frames"), [
+    ("radius_search", (18,)),  # Hough radius 3 mm on a 5 mm-radius +6 dB lesion
+    ("suppress_candidates", (3,)),  # a stronger lesion's circles took the 3 slots
+    ("retest_alternatives", (9, 19)),  # the edge refit shrank/shifted a +6 dB lesion
+])
+def test_each_part_recovers_its_lesions(switch, frames):
+    on = autobiopsy.create("detector", "cht-cir")
+    off_value: object = None if switch == "radius_search" else False
+    off = autobiopsy.create("detector", "cht-cir", **{switch: off_value})
+    n = sum(len(shipped(i)[1]) for i in frames)
+    assert sum(found(on, i) for i in frames) == n
+    assert sum(found(off, i) for i in frames) < n
