@@ -96,3 +96,23 @@ def test_specs_pickle_and_copy_keeping_references_lazy() -> None:
     assert again == lazy and not again.resolved
     eager = ComponentSpec("detector", "x", LazyConfig, "tests._lazy_target:LazyDetector")
     assert copy.deepcopy(eager) == eager and copy.copy(eager).config is LazyConfig
+
+
+def test_a_config_that_cannot_be_imported_is_a_profile_problem_at_its_line(tmp_path) -> None:
+    from autobiopsy.errors import ConfigError
+    from autobiopsy.profiles import load_profile
+
+    class Broken:
+        @hookimpl
+        def autobiopsy_components(self) -> list[ComponentSpec]:
+            return [ComponentSpec("detector", "ghost", config="tests._no_such_module:Cfg",
+                                  factory="tests._no_such_module:Ghost")]
+
+    reg = Registry(plugins=[Broken()], autoload=False)
+    path = tmp_path / "p.yaml"
+    path.write_text("stages:\n  detector:\n    plugin: ghost\n")
+    with pytest.raises(ConfigError) as info:
+        load_profile(path, reg)
+    [problem] = info.value.problems
+    assert problem.startswith(f"{path}:3: stages.detector.plugin: detector 'ghost' (plugin "
+                              f"'Broken-0'): cannot import its config 'tests._no_such_module:Cfg'")

@@ -279,10 +279,14 @@ def validate_data(data: dict[str, Any], smap: SourceMap, file: str,
                             "must be a mapping")
             continue
         try:
-            comp.spec.config.model_validate(params)
+            config = comp.spec.config  # a "module:attr" reference is imported here
+        except PluginError as exc:
+            problems.append(f"{_where(smap, (*path, 'plugin'), file)}: {dotted}.plugin: {exc}")
+            continue
+        try:
+            config.model_validate(params)
         except ValidationError as exc:
-            problems.extend(_format_errors(exc, smap, (*path, "params"), file,
-                                           comp.spec.config))
+            problems.extend(_format_errors(exc, smap, (*path, "params"), file, config))
     if profile is not None and profile.calibration is not None:
         problems.extend(_calibration_problems(profile.calibration, smap, file))
     if problems:
