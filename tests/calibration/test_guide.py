@@ -103,3 +103,11 @@ def test_too_few_views_is_a_calibration_error() -> None:
         fit_guide([0.5, 0.6], [60.0, 61.0], GUIDE, min_views=6)
     with pytest.raises(CalibrationError, match="same guide angle"):
         fit_guide([0.5] * 6, [60.0] * 6, GUIDE, min_views=6)
+
+
+def test_the_sweep_is_the_papers_and_a_reversed_one_is_refused() -> None:
+    angles = GuideConfig().angles_rad()
+    assert len(angles) == 11
+    assert np.rad2deg(angles) == pytest.approx(np.arange(30.0, 40.5, 1.0))
+    with pytest.raises(ValueError, match="stop_deg must not be below start_deg"):
+        GuideConfig(start_deg=40.0, stop_deg=30.0)

@@ -10,7 +10,11 @@ import pytest
 from autobiopsy import transforms as tf
 from autobiopsy.errors import CalibrationError
 from autobiopsy.imaging import probe_to_pixels
-from autobiopsy.plugins.calibration.time_offset import PoseTrack, estimate_time_offset
+from autobiopsy.plugins.calibration.time_offset import (
+    PoseTrack,
+    estimate_time_offset,
+    target_pixel,
+)
 
 TARGET_B = np.array([0.50, 0.10, 0.12])
 
@@ -62,3 +66,13 @@ def test_too_few_frames_is_a_calibration_error() -> None:
     track, stamps, pixels = _recording(0.0, 0)
     with pytest.raises(CalibrationError, match="4 frame\\(s\\) with the target found; 20"):
         estimate_time_offset(stamps[:4], pixels[:4], track, min_views=20)
+
+
+def test_a_track_needs_increasing_times_and_a_blank_frame_has_no_target() -> None:
+    with pytest.raises(CalibrationError, match="increasing times"):
+        PoseTrack(np.array([0.0, 0.0]), np.stack([np.eye(4), np.eye(4)]))
+    assert target_pixel(np.zeros((64, 64), np.uint8), np.array([32.0, 32.0])) is None
+    bright = np.zeros((64, 64), np.uint8)
+    bright[30:35, 40:45] = 255
+    found = target_pixel(bright, np.array([36.0, 30.0]), window_px=20.0, min_pixels=5)
+    assert found is not None and found == pytest.approx([42.0, 32.0], abs=0.2)
