@@ -62,6 +62,7 @@ from autobiopsy.plugins.detection.circle_pipeline import (
     CircleDetector,
     Prepared,
     fine_image,
+    hough_circles,
     make_candidate,
 )
 from autobiopsy.plugins.detection.config import ChtCirConfig
@@ -93,26 +94,24 @@ def sector_passes(prep: Prepared, c: Candidate, delta: float, margin_db: float,
     return ok
 
 
-def best_radius(prep: Prepared, c: Candidate, delta: float, lo: float, hi: float,
-                r_min: float, r_max: float) -> tuple[float, float]:
-    """The radius in ``[max(lo·r, r_min), min(hi·r, r_max)]`` (working pixels) around ``c``'s
-    centre at which the whole-ring CIR margins are largest, and that margin
-    ``min(I(r) − a1, I(r + δ) − a2)`` in signed dB (``(c.r, −inf)`` if no radius is valid).
+def best_radius(prep: Prepared, x: float, y: float, r: float, delta: float, lo: float,
+                hi: float, r_min: float, r_max: float) -> tuple[Candidate, float]:
+    """The circle centred at (``x``, ``y``) (working pixels) whose radius, within
+    ``[max(lo·r, r_min), min(hi·r, r_max)]``, gives the largest whole-ring CIR margin
+    ``min(I(r) − a1, I(r + δ) − a2)`` (signed dB), with that margin (−inf, and radius ``r``,
+    if no radius is valid). The candidate's profile (whole rings) reaches the largest radius.
 
     The Hough step places centres well but, in speckle, often misjudges radii (the edge votes
     of a low-contrast lesion spread over a band of radii): one radial profile out to the
     largest radius gives the margins at every radius at once, so a candidate is pre-screened
     at its best radius rather than at the accumulator's."""
-    a, b = max(lo * c.r, r_min), min(hi * c.r, r_max)
-    if b < a:
-        return c.r, float("-inf")
-    prof = radial_profile(prep.level, prep.valid, (c.x, c.y), b + 2.0 * delta)
-    s = prof.sums[0] if prof.n_sectors == 1 else prof.sums.sum(axis=0)
-    n = prof.counts[0] if prof.n_sectors == 1 else prof.counts.sum(axis=0)
+    a, b = max(lo * r, r_min), max(min(hi * r, r_max), r)
+    prof = radial_profile(prep.level, prep.valid, (x, y), b + 2.0 * delta)
+    s, n = prof.sums[0], prof.counts[0]
     d = max(round(delta / BIN_PX), 1)
     k = np.arange(max(round(a / BIN_PX), 1), min(round(b / BIN_PX), len(s) - 1 - 2 * d) + 1)
     if k.size == 0:
-        return c.r, float("-inf")
+        return Candidate(x, y, r, prof), float("-inf")
     with np.errstate(divide="ignore", invalid="ignore"):
         disc0, disc1 = s[k] / n[k], s[k + d] / n[k + d]
         ring1 = (s[k + d] - s[k]) / (n[k + d] - n[k])
@@ -120,7 +119,7 @@ def best_radius(prep: Prepared, c: Candidate, delta: float, lo: float, hi: float
         m = np.minimum(prep.db(disc0) - prep.db(ring1), prep.db(disc1) - prep.db(ring2))
     m = np.where(np.isfinite(m), m, -np.inf)
     i = int(np.argmax(m))
-    return float(k[i] * BIN_PX), float(m[i])
+    return Candidate(x, y, float(k[i] * BIN_PX), prof), float(m[i])
 
 
 def passes_cir(prep: Prepared, c: Candidate, delta: float, cfg: ChtCirConfig) -> bool:
@@ -177,14 +176,8 @@ class ChtCirDetector(CircleDetector):
         kept = []
         pre = cfg.prescreen_fraction * cfg.min_contrast_db
         screened: list[tuple[float, Candidate]] = []
-        px = prep.lengths
-        r_min, r_max = px.min_radius_px / prep.scale, px.max_radius_px / prep.scale
+        r_min, r_max = self._radius_range(prep)
         for c in candidates:
-            if cfg.radius_search:
-                r, m = best_radius(prep, c, delta, *cfg.radius_search, r_min, r_max)
-                if m >= pre:  # pre-screen on the whole rings at the best radius
-                    screened.append((m, make_candidate(prep, c.x, c.y, r, delta)))
-                continue
             m1, m2 = cir_margins(prep, c, delta)
             if m1 >= pre and m2 >= pre:  # pre-screen on the whole rings (NaN fails)
                 screened.append((min(m1, m2), c))
@@ -212,6 +205,24 @@ class ChtCirDetector(CircleDetector):
             kept = [self._fine(prep, c, delta, fine) for c in kept]
         return kept
 
+    def _candidates(self, prep: Prepared) -> list[Candidate]:
+        """The Hough circles, each at its best radius (:func:`best_radius`) when
+        ``radius_search`` is set, with whole-ring profiles."""
+        cfg = self.config
+        if not cfg.radius_search:
+            return super()._candidates(prep)
+        delta = prep.lengths.delta_px / prep.scale
+        lo, hi = cfg.radius_search
+        r_min, r_max = self._radius_range(prep)
+        return [best_radius(prep, x, y, r, delta, lo, hi, r_min, r_max)[0]
+                for x, y, r in hough_circles(prep, cfg)]
+
+    @staticmethod
+    def _radius_range(prep: Prepared) -> tuple[float, float]:
+        """The searched radius range in working pixels."""
+        px = prep.lengths
+        return px.min_radius_px / prep.scale, px.max_radius_px / prep.scale
+
     def _alternative(self, prep: Prepared, c: Candidate, c2: Candidate, delta: float,
                      r_min: float, r_max: float) -> Candidate | None:
         """When the refined circle ``c2`` of the pre-screened ``c`` fails the test: the first
@@ -221,7 +232,7 @@ class ChtCirDetector(CircleDetector):
         right: both hypotheses get the same whole test (at most two extra profiles per
         refined candidate)."""
         cfg = self.config
-        r3, _ = best_radius(prep, c2, delta, 0.8, 1.25, r_min, r_max)
+        r3 = best_radius(prep, c2.x, c2.y, c2.r, delta, 0.8, 1.25, r_min, r_max)[0].r
         for x, y, r in ((c2.x, c2.y, r3), (c.x, c.y, c.r)):
             c3 = make_candidate(prep, x, y, r, delta, cfg.sectors)
             if passes_cir(prep, c3, delta, cfg):

@@ -255,6 +255,14 @@ def fine_image(prep: Prepared, sigma_px: float) -> NDArray[np.uint8]:
 def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> list[Candidate]:
     """Step 4: Hough circles (strongest first, at most ``max_candidates``) with their radial
     profiles (``n_sectors`` angular sectors) out to ``r + 2δ``."""
+    delta = prep.lengths.delta_px / prep.scale
+    return [make_candidate(prep, x, y, r, delta, n_sectors)
+            for x, y, r in hough_circles(prep, cfg)]
+
+
+def hough_circles(prep: Prepared, cfg: HoughConfig) -> list[tuple[float, float, float]]:
+    """Step 4 without the profiles: Hough circles (x, y, r) in working pixels, strongest
+    first, at most ``max_candidates``."""
     f = cfg.hough_factor
     s = prep.scale * f
     px = prep.lengths
@@ -271,10 +279,8 @@ def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> li
         maxRadius=int(np.ceil(px.max_radius_px / s)))
     if circles is None:
         return []
-    delta = px.delta_px / prep.scale
     off = (f - 1) / 2.0
-    return [make_candidate(prep, float(x) * f + off, float(y) * f + off, float(r) * f, delta,
-                           n_sectors)
+    return [(float(x) * f + off, float(y) * f + off, float(r) * f)
             for x, y, r in circles[0, : cfg.max_candidates, :3]]
 
 
@@ -370,6 +376,11 @@ class CircleDetector(LesionDetector):
         """Candidates to report (default: all)."""
         return candidates
 
+    def _candidates(self, prep: Prepared) -> list[Candidate]:
+        """The Hough candidates :meth:`_keep` chooses from (default: with their profiles out
+        to ``r + 2δ``)."""
+        return hough_candidates(prep, self.config)
+
     def detect(self, frame: UltrasoundFrame) -> list[Detection]:
         """Detections in ``frame``'s pixel coordinates, highest score first.
 
@@ -380,7 +391,7 @@ class CircleDetector(LesionDetector):
         image = _check_frame(frame)
         prep = prepare(image, cfg, frame.spacing_mm)
         delta = prep.lengths.delta_px / prep.scale
-        kept = self._keep(prep, hough_candidates(prep, cfg), delta)
+        kept = self._keep(prep, self._candidates(prep), delta)
         out: list[Detection] = []
         if not kept:
             return out

@@ -52,9 +52,11 @@ def test_best_radius_recovers_a_misjudged_hough_radius():
     delta = prep.lengths.delta_px / prep.scale
     wx, wy = prep.to_work(cx, cy)
     c = make_candidate(prep, wx, wy, 0.65 * r_px / prep.scale, delta)
-    r, m = best_radius(prep, c, delta, 0.6, 1.8, prep.lengths.min_radius_px / prep.scale,
-                       prep.lengths.max_radius_px / prep.scale)
-    assert r * prep.scale == pytest.approx(r_px, rel=0.1)
+    best, m = best_radius(prep, wx, wy, c.r, delta, 0.6, 1.8,
+                          prep.lengths.min_radius_px / prep.scale,
+                          prep.lengths.max_radius_px / prep.scale)
+    assert best.r * prep.scale == pytest.approx(r_px, rel=0.1)
+    assert min(cir_margins(prep, best, delta)) == pytest.approx(m)
     assert m > min(cir_margins(prep, c, delta)) + 1.0
 
 
