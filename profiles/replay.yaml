@@ -8,8 +8,9 @@
 # The stages and workflow are the simulated profiles' (sim-base.yaml, with the position
 # controller: the replay arm takes joint set-points); a replay reproduces a run's lesions when
 # it is given that run's stage settings (RUN/profile.yaml), e.g. the same --set options. For a
-# lab recording, extend the lab's profile instead. Nothing is inserted: the workflow stops
-# after the export.
+# lab recording, extend the lab's profile instead. The needle planner plans each lesion; the
+# replay arm follows the recording, never the plan, so every lesion ends "not reached" and
+# nothing is inserted; the workflow stops after the needles step.
 extends: sim-position.yaml
 name: replay
 description: offline replay of a --record run
@@ -25,4 +26,4 @@ devices:
 stages:
   planner: {plugin: replay}  # the recorded scan path; multi-sweep re-plans from the replayed capture
 workflow:
-  stop_after: export
+  stop_after: needles        # needle plans are made; the replay arm never reaches them: no insertion

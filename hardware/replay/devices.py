@@ -10,8 +10,8 @@
   does not follow the commands; each servo call moves the clock on by one period). Its tool
   model is the recorded one, its kinematics the iiwa 7 R800 URDF generated for that tool.
 - ``needle_driver: replay`` moves its joints in memory only: a recording holds no tissue to
-  insert into, and ``profiles/replay.yaml`` stops the workflow after the export step (before
-  any needle is planned or inserted).
+  insert into. The engine never gets that far in a replay: the needle planner's probe poses
+  are never reached (the arm follows the recording), so every lesion ends "not reached".
 """
 
 from __future__ import annotations
@@ -254,8 +254,7 @@ class ReplayArm(_SessionUser, Arm):
 
 
 class ReplayNeedleDriver(_SessionUser, NeedleDriver):
-    """A guide whose joints move in memory only: nothing is inserted into anything offline
-    (``profiles/replay.yaml`` stops the workflow after the export step)."""
+    """A guide whose joints move in memory only: nothing is inserted into anything offline."""
 
     capabilities = frozenset()
 

@@ -95,11 +95,11 @@ def test_the_needle_moves_in_memory_only(tmp_path):
         assert driver.retract().depth_m == 0.0
 
 
-def test_the_replay_profile_stops_before_any_needle():
+def test_the_replay_profile_stops_before_the_assessment():
     from autobiopsy.profiles import load_profile
 
     prof = load_profile(ROOT / "profiles" / "replay.yaml")
-    assert prof.workflow.stop_after == "export"
+    assert prof.workflow.stop_after == "needles"  # a recording holds no ground truth
 
 
 def test_missing_and_damaged_recordings_name_the_file(tmp_path):
