@@ -270,6 +270,7 @@ class TimeOffsetCalibrator(Calibrator):
                 f"time-offset calibration: the probe did not reach the start pose "
                 f"({motion.note or 'not reached'}: {1e3 * motion.position_error_m:.1f} mm "
                 f"away, {motion.force_n:.1f} N)")
+        ctl.release(arm)  # the motion streams joint positions: leave a built-in impedance mode
         tool = arm.tool
         model = RobotModel(arm.description)
         st = arm.state()
