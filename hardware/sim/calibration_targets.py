@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,8 +30,8 @@ from pydantic import Field
 from autobiopsy import transforms as tf
 from autobiopsy.model import Config
 
-__all__ = ["BeadConfig", "BoardConfig", "CalibrationTargets", "add_board", "board_image",
-           "with_bead"]
+__all__ = ["BeadConfig", "BoardConfig", "CalibrationTargets", "Sphere", "add_board",
+           "board_image", "with_bead"]
 
 FloatArray = NDArray[np.float64]
 
@@ -84,9 +85,21 @@ class BeadConfig(Config):
         echogenicity: scatterer amplitude factor (soft tissue 1): a bright point target.
     """
 
-    position_m: tuple[float, float, float] = (0.72, -0.16, 0.155)
+    position_m: tuple[float, float, float] = (0.68, -0.16, 0.156)
     radius_m: float = Field(default=0.0012, gt=0.0002, le=0.01)
-    echogenicity: float = Field(default=12.0, gt=1.0)
+    echogenicity: float = Field(default=100.0, gt=1.0)
+
+    def sphere(self) -> Sphere:
+        """The bead's bounding sphere, for the scanner's fine sampling."""
+        return Sphere(center=np.asarray(self.position_m, dtype=float), radius_m=self.radius_m)
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """A sphere in B (centre (3,), radius, metres): what the scanner samples finely."""
+
+    center: FloatArray
+    radius_m: float
 
 
 class CalibrationTargets(Config):

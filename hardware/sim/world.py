@@ -41,7 +41,7 @@ from autobiopsy.devices import NeedleTruth, RobotDescription, TrueLesion, World
 from autobiopsy.errors import ConfigError
 from autobiopsy.hardware.sim import robot_urdf
 from autobiopsy.hardware.sim.bullet import pybullet as p
-from autobiopsy.hardware.sim.calibration_targets import add_board, with_bead
+from autobiopsy.hardware.sim.calibration_targets import Sphere, add_board, with_bead
 from autobiopsy.hardware.sim.config import WorldConfig
 from autobiopsy.hardware.sim.contact import ContactState, TissueContact
 from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel
@@ -140,9 +140,12 @@ class SimWorld(World):
         # --- patient and contact
         self.phantom = Phantom(cfg.phantom, seed=self.seed,
                                keypoint_placement_sd_m=self.errors.keypoint_placement_sd_m)
+        #: small structures the scanner must sample finely (the calibration bead)
+        self.calibration_spheres: list[Sphere] = []
         if cfg.calibration.bead is not None:  # the probe calibration's point target
             self.phantom.tissue = with_bead(self.phantom.tissue,  # type: ignore[method-assign]
                                             cfg.calibration.bead)
+            self.calibration_spheres.append(cfg.calibration.bead.sphere())
         self.contact = TissueContact(self.phantom, probe=self.tool.probe, config=cfg.contact,
                                      errors=self.errors, rng=self.rng("contact/force_noise"))
         # --- physics

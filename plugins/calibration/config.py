@@ -44,18 +44,31 @@ class ProbeConfig(Config):
     """Probe calibration (``T_E^U``) with a point target (a bead) imaged from several poses.
 
     Attributes:
-        bead_guess_m: roughly where the bead is (B): the probe is aimed there; the solver
-            finds the bead's true position itself (it is not taken from here).
-        search_m: half-width of the elevation search that centres the bead in the slice.
+        bead_guess_m: roughly where the bead is (B): the probe is aimed there and the bead is
+            searched near its expected pixel; the solver finds the bead's position itself.
+        depth_m: the bead's depth below the skin (the probe face is put that far above it).
+        lateral_m: the bead's lateral positions in the image (U x: -, 0, +).
         views: probe poses to image the bead from; min_views: fewest usable ones.
         tilt_rad: largest rocking/tilting of the probe about the bead (poses must vary in
             rotation: a point seen in a plane does not fix the transform from translations).
-        min_contrast: a bead pixel must be this many times brighter than the image median.
+        sweep_m, sweep_steps: each view sweeps the probe across the bead along the elevation
+            axis from -sweep_m to +sweep_m in this many frames (the bead's elevation is the
+            midpoint of where it appears and disappears).
+        dwell_s: the probe rests this long at each sweep position before its frame is taken
+            (longer than the ultrasound stream's latency: the frame then shows the probe at
+            rest where the arm reports it, whatever the time offset).
+        window_px: half-size of the search window around the bead's expected pixel.
+        min_contrast: a bead must be this many times brighter than the image median.
     """
 
-    bead_guess_m: _Vec3 = (0.60, 0.02, 0.0)
-    search_m: float = Field(default=0.004, ge=0.0, le=0.02)
+    bead_guess_m: _Vec3 = (0.68, -0.16, 0.156)
+    depth_m: float = Field(default=0.031, gt=0.005, le=0.09)
+    lateral_m: float = Field(default=0.020, ge=0.0, le=0.04)
     views: int = Field(default=12, ge=1, le=100)
     min_views: int = Field(default=10, ge=3, le=100)
-    tilt_rad: float = Field(default=0.25, ge=0.0, le=0.6)
-    min_contrast: float = Field(default=3.0, gt=1.0)
+    tilt_rad: float = Field(default=0.30, ge=0.0, le=0.6)
+    sweep_m: float = Field(default=0.004, gt=0.0, le=0.02)
+    sweep_steps: int = Field(default=17, ge=5, le=81)
+    dwell_s: float = Field(default=0.08, ge=0.0, le=2.0)
+    window_px: int = Field(default=60, ge=5, le=512)
+    min_contrast: float = Field(default=2.0, gt=1.0)

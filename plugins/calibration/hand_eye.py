@@ -183,6 +183,7 @@ class HandEyeCalibrator(Calibrator):
             T_B_U = T_B_C @ tf.inverse(tool.T_E_C.matrix) @ tool.T_E_U.matrix
             why = move_probe(controller, arm, T_B_U, False, log, f"view {k}")
             if why is not None:
+                log.warning("hand-eye calibration: %s", why)
                 reasons.append(why)
                 continue
             T_B_E = np.asarray(arm.state().flange_pose.matrix, dtype=float)
@@ -190,6 +191,7 @@ class HandEyeCalibrator(Calibrator):
             K = np.asarray(capture.intrinsics, dtype=float)
             found = detect_board(capture.rgb, K, board, cfg.min_corners)
             if isinstance(found, str):
+                log.warning("hand-eye calibration: view %d: %s", k, found)
                 reasons.append(f"view {k}: {found}")
                 continue
             pixels, points, T_C_T = found

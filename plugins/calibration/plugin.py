@@ -18,6 +18,9 @@ def autobiopsy_components() -> list[ComponentSpec]:
                       factory="autobiopsy.plugins.calibration.hand_eye:HandEyeCalibrator",
                       summary="camera T_E^C: ChArUco board, cv2.calibrateHandEye + "
                               "reprojection refinement"),
+        ComponentSpec(kind="calibration", name="probe", config=f"{_CFG}:ProbeConfig",
+                      factory="autobiopsy.plugins.calibration.probe:ProbeCalibrator",
+                      summary="probe T_E^U: a bead imaged from >= 10 poses, least squares"),
         ComponentSpec(kind="calibration", name="guide",
                       config="autobiopsy.plugins.calibration.guide:GuideConfig",
                       factory="autobiopsy.plugins.calibration.guide:make_guide_calibrator",
