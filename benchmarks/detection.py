@@ -12,6 +12,12 @@ polarity within ``0.5·r + 1 mm`` is a false positive, one matching an inclusion
 10 mm counts neither way in the ≥ 10 mm precision. Times per frame: median, 95th percentile
 and maximum, wall and thread CPU time (the criteria use CPU time: the machine is shared).
 
+**Held-out** (``--set heldout``, and in ``--set all`` when present): frames of the same
+generator made after the detector's last change (``datasets/us_pymust_heldout``), scored the
+same way, to show the changes were not fitted to the 25 shipped frames. The external part also
+times ``cht-cir`` without its issue-13 parts (:data:`BEFORE_ISSUE13_PARTS`) in the same process
+and prints the CPU median ratio.
+
 **Worst case.** Synthetic frames that maximise the detector's work (dense bright discs, blob
 texture, white noise, rings, a checkerboard): only their time is reported, with the others'.
 
@@ -45,7 +51,7 @@ not fill its 0/1/2-lesion quotas); any error raised by a detector also ends it w
 
 The exit status is also 1 when the external set is asked for and not found.
 
-Run:  .venv/bin/python benchmarks/detection.py [--set all|own|external] [--frames 60]
+Run:  .venv/bin/python benchmarks/detection.py [--set all|own|external|heldout] [--frames 60]
       [--json out.json] [--tiny]
 """
 
@@ -79,6 +85,13 @@ NOISE_LEVELS: dict[str, UltrasoundNoise] = {
 SIZES_MM = (5.0, 10.0, 15.0, 20.0)
 ROOT = Path(__file__).resolve().parents[1]
 EXTERNAL_DIR = ROOT / "datasets" / "us_pymust"
+HELDOUT_DIR = ROOT / "datasets" / "us_pymust_heldout"
+"""Frames of the same generator (same seed, indices the shipped set does not hold), made
+after the detector's last change: the held-out check (``--set heldout``)."""
+BEFORE_ISSUE13_PARTS = {"radius_search": None, "suppress_candidates": False,
+                        "retest_alternatives": False}
+"""``cht-cir`` without the best-radius pre-screen, the candidate suppression and the retest:
+its time is measured next to the default's, in the same process, as the baseline."""
 POLARITIES = ("hyperechoic", "hypoechoic")
 BIG_MM = 10.0
 DETECTORS = ("hough", "cht-cir")
@@ -460,32 +473,46 @@ def timing(times_ms: list[float]) -> dict[str, float | None]:
 
 
 def run_external(limit: int | None = None, worst: int = 10,
-                 seed: int = 0) -> dict[str, Any]:
-    """The external set and the worst-case frames; returns the JSON-ready results."""
-    frames = load_external(limit=limit)
-    results: dict[str, Any] = {"set": str(EXTERNAL_DIR.relative_to(ROOT)),
+                 seed: int = 0, root: Path = EXTERNAL_DIR,
+                 baseline: bool = True) -> dict[str, Any]:
+    """The external set in ``root`` and the worst-case frames; returns the JSON-ready
+    results. ``baseline``: also time ``cht-cir`` with :data:`BEFORE_ISSUE13_PARTS` (bright
+    mode) on the same frames, and the median ratio."""
+    frames = load_external(root, limit=limit)
+    results: dict[str, Any] = {"set": str(root.relative_to(ROOT)),
                                "frames": len(frames), "scores": [], "timing": {}}
     if not frames:
         return results
     worst_frames = worst_case_frames(worst, seed)
-    for name in DETECTORS:
-        for polarity in POLARITIES:
-            det = autobiopsy.create("detector", name, polarity=polarity)
-            det.detect(frames[0].frame)  # warm-up
-            sc = score_external(det, frames, polarity)
-            wt, wc = [], []
-            for f in worst_frames:
-                c0, t0 = time.thread_time(), time.perf_counter()
-                det.detect(f)
-                wt.append((time.perf_counter() - t0) * 1e3)
-                wc.append((time.thread_time() - c0) * 1e3)
-            results["timing"][f"{name}/{polarity}"] = {
-                "external": timing(sc["_times_ms"]), "worst_case": timing(wt),
-                "all": timing(sc["_times_ms"] + wt),
-                "cpu_external": timing(sc["_cpu_ms"]), "cpu_worst_case": timing(wc),
-                "cpu_all": timing(sc["_cpu_ms"] + wc)}
-            del sc["_times_ms"], sc["_cpu_ms"]
+    runs: list[tuple[str, str, dict[str, Any]]] = [
+        (name, polarity, {}) for name in DETECTORS for polarity in POLARITIES]
+    if baseline:
+        runs.append(("cht-cir", "hyperechoic", BEFORE_ISSUE13_PARTS))
+    for name, polarity, extra in runs:
+        det = autobiopsy.create("detector", name, polarity=polarity, **extra)
+        det.detect(frames[0].frame)  # warm-up
+        sc = score_external(det, frames, polarity)
+        wt, wc = [], []
+        for f in worst_frames:
+            c0, t0 = time.thread_time(), time.perf_counter()
+            det.detect(f)
+            wt.append((time.perf_counter() - t0) * 1e3)
+            wc.append((time.thread_time() - c0) * 1e3)
+        key = f"{name}/{polarity}" + ("/before" if extra else "")
+        results["timing"][key] = {
+            "external": timing(sc["_times_ms"]), "worst_case": timing(wt),
+            "all": timing(sc["_times_ms"] + wt),
+            "cpu_external": timing(sc["_cpu_ms"]), "cpu_worst_case": timing(wc),
+            "cpu_all": timing(sc["_cpu_ms"] + wc)}
+        del sc["_times_ms"], sc["_cpu_ms"]
+        if extra:
+            results["before"] = {"detector": name, "settings": extra, **sc}
+        else:
             results["scores"].append({"detector": name, **sc})
+    if baseline:
+        now = results["timing"]["cht-cir/hyperechoic"]["cpu_all"]["ms_median"]
+        then = results["timing"]["cht-cir/hyperechoic/before"]["cpu_all"]["ms_median"]
+        results["cpu_ratio_vs_before"] = now / then if then else None
     cir = next(s for s in results["scores"]
                if s["detector"] == "cht-cir" and s["polarity"] == "hyperechoic")
     t = results["timing"]["cht-cir/hyperechoic"]["cpu_all"]
@@ -513,6 +540,12 @@ def print_external(results: dict[str, Any]) -> None:
         print(f"{sc['detector']:>8} {sc['polarity']:>11} >=10 mm pooled: precision "
               f"{_fmt(b['precision'], '.3f')} recall {_fmt(b['recall'], '.3f')} ({b['tp']} TP, "
               f"{b['fp']} FP, {b['fn']} FN); FP/frame {sc['fp_per_frame']:.2f}")
+    if "before" in results:
+        b = results["before"]["big"]
+        print(f"{'cht-cir (before)':>20} hyperechoic >=10 mm pooled: precision "
+              f"{_fmt(b['precision'], '.3f')} recall {_fmt(b['recall'], '.3f')} ({b['tp']} TP, "
+              f"{b['fp']} FP, {b['fn']} FN); CPU median ratio now / before "
+              f"{_fmt(results.get('cpu_ratio_vs_before'), '.2f')}")
     for key, t in results["timing"].items():
         print(f"{key:<22} " + "  ".join(
             f"{part} median {_fmt(v['ms_median'], '.2f')} p95 {_fmt(v['ms_p95'], '.2f')} "
@@ -558,7 +591,8 @@ def print_table(results: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", dest="which", choices=("all", "own", "external"), default="all",
+    ap.add_argument("--set", dest="which", choices=("all", "own", "external", "heldout"),
+                    default="all",
                     help="own simulator, the shipped external set, or both")
     ap.add_argument("--frames", type=int, default=60, help="frames per (size, noise) cell")
     ap.add_argument("--seed", type=int, default=0)
@@ -592,6 +626,15 @@ def main(argv: list[str] | None = None) -> int:
         print_external(ext)
         if not ext["frames"]:
             print(f"no external set in {EXTERNAL_DIR}", file=sys.stderr)
+            status = 1
+    if args.which == "heldout" or (args.which == "all" and not args.tiny
+                                   and (HELDOUT_DIR / "truth.json").exists()):
+        held = run_external(worst=0, seed=args.seed, root=HELDOUT_DIR, baseline=False)
+        results["heldout"] = held
+        print()
+        print_external(held)
+        if not held["frames"]:
+            print(f"no held-out set in {HELDOUT_DIR}", file=sys.stderr)
             status = 1
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
