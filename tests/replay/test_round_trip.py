@@ -45,8 +45,9 @@ def test_a_recorded_run_replays_to_bit_identical_lesions(tmp_path):
     assert header["sizes"][0] == original.frames and header["kinds"][0] == "list"
 
     replay = Engine(load_profile(ROOT / "profiles" / "replay.yaml", registry,
-                                 overrides=[*WORKFLOW, f"devices.ultrasound.params.path="
-                                                    f"{tmp_path / 'run'}"]),
+                                 overrides=[*WORKFLOW, "workflow.stop_after=needles",
+                                            f"devices.ultrasound.params.path="
+                                            f"{tmp_path / 'run'}"]),
                     out_dir=tmp_path / "replay", registry=registry).run()
     assert replay.status == "partial", (replay.failed_step, replay.error)
     # the replay planner plays the recorded scan path: the same waypoints, frames and sweeps
@@ -58,6 +59,9 @@ def test_a_recorded_run_replays_to_bit_identical_lesions(tmp_path):
         assert np.array_equal(a.extent, b.extent)  # the lesion's size (its "radius")
         assert (a.point_count, a.confidence) == (b.point_count, b.confidence)
         assert (a.support_frames, a.support_sweeps) == (b.support_frames, b.support_sweeps)
+    # the needles step plans again offline but never inserts: the arm follows the recording
+    assert replay.insertions == []
+    assert all(r.status == "skipped" for r in replay.steps if r.step.startswith("needle["))
     saved = [json.loads((tmp_path / d / "report.json").read_text())["lesions"]
              for d in ("run", "replay")]
     assert saved[0] == saved[1]
