@@ -151,7 +151,8 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
         track: the probe poses ``T_B^U`` from the arm (nominal tool) over the motion.
 
     Raises:
-        CalibrationError: fewer than ``min_views`` frames.
+        CalibrationError: fewer than ``min_views`` frames; the best grid point at the edge of
+            the search (no minimum inside it: a larger delay, or clocks that do not match).
     """
     t = np.asarray(frame_times_s, dtype=float)
     px = np.asarray(pixels, dtype=float).reshape(-1, 2)
@@ -165,6 +166,12 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
     grid = np.arange(-search_s, search_s + 0.5 * grid_step_s, grid_step_s)
     costs = np.array([cost(float(d)) for d in grid])
     k = int(np.argmin(costs))
+    if k in (0, len(grid) - 1):
+        raise CalibrationError(
+            f"time-offset calibration: the best offset lies at the edge of the search "
+            f"({1e3 * float(grid[k]):+.0f} ms of ±{1e3 * search_s:.0f} ms): widen search_s, or "
+            "check that the frames' timestamps and the arm's states share one clock and that "
+            "the frames follow the motion")
     lo = float(grid[max(k - 1, 0)])
     hi = float(grid[min(k + 1, len(grid) - 1)])
     # golden-section search in the bracket around the best grid point

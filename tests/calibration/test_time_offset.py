@@ -76,3 +76,9 @@ def test_a_track_needs_increasing_times_and_a_blank_frame_has_no_target() -> Non
     bright[30:35, 40:45] = 255
     found = target_pixel(bright, np.array([36.0, 30.0]), window_px=20.0, min_pixels=5)
     assert found is not None and found == pytest.approx([42.0, 32.0], abs=0.2)
+
+
+def test_a_delay_beyond_the_search_is_refused_not_clipped() -> None:
+    track, stamps, pixels = _recording(0.3, 3)
+    with pytest.raises(CalibrationError, match="edge of the search"):
+        estimate_time_offset(stamps, pixels, track, search_s=0.2, min_views=20)
