@@ -166,7 +166,7 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
     grid = np.arange(-search_s, search_s + 0.5 * grid_step_s, grid_step_s)
     costs = np.array([cost(float(d)) for d in grid])
     k = int(np.argmin(costs))
-    if k in (0, len(grid) - 1):
+    if k <= 1 or k >= len(grid) - 2:  # within a step of the edge: no bracketed minimum
         raise CalibrationError(
             f"time-offset calibration: the best offset lies at the edge of the search "
             f"({1e3 * float(grid[k]):+.0f} ms of ±{1e3 * search_s:.0f} ms): widen search_s, or "
