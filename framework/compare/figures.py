@@ -5,26 +5,22 @@ from __future__ import annotations
 
 from typing import Any
 
-from autobiopsy.compare.summary import AttemptData, target_key, truth_results
+from autobiopsy.compare.summary import AttemptData, identify_targets, needles_of, target_order
 
 
 def errors_by_target(data: list[AttemptData]) -> dict[str, dict[str, list[float]]]:
-    """Profile -> target name -> the ground-truth targeting errors of its needles, mm."""
+    """Profile -> target name (:func:`identify_targets`) -> the ground-truth targeting errors
+    of its needles, mm."""
+    names = identify_targets(data)
     out: dict[str, dict[str, list[float]]] = {}
     for d in sorted(data, key=lambda d: d.spec.index):
         per = out.setdefault(d.spec.name, {})
-        if d.outcome is None or d.report is None:
+        if d.outcome is None:
             continue
-        truth = d.report.get("truth") or {}
-        true_of = {m["estimate_label"]: m["true_label"] for m in truth.get("matches") or []
-                   if m.get("estimate_label") is not None and m.get("true_label") is not None}
-        for r in truth_results(d.report):
-            label = r.get("true_label")
-            if label is None:
-                label = true_of.get(r["lesion_label"])
-            if label is None or r.get("error_m") is None or r.get("match") == "false_lesion":
-                continue
-            per.setdefault(target_key(d.spec.phantom_seed, label), []).append(1e3 * r["error_m"])
+        for r, _ in needles_of(d):
+            if r.get("error_m") is not None:
+                name = names[(d.spec.name, d.spec.index, r["lesion_label"])]
+                per.setdefault(name, []).append(1e3 * r["error_m"])
     return out
 
 
@@ -34,8 +30,7 @@ def error_boxplot(data: list[AttemptData]) -> Any:
 
     errors = errors_by_target(data)
     names = list(errors)
-    targets = sorted({t for per in errors.values() for t in per},
-                     key=lambda k: (k.rpartition("T")[0], int(k.rpartition("T")[2])))
+    targets = sorted({t for per in errors.values() for t in per}, key=target_order)
     fig = Figure(figsize=(max(5.0, 1.4 * len(targets) * max(1, len(names)) + 1.5), 4.0))
     ax = fig.add_subplot()
     width = 0.8 / max(1, len(names))

@@ -78,10 +78,68 @@ def _sd(xs: list[float]) -> float | None:
     return round(statistics.stdev(xs), 4) if len(xs) > 1 else None
 
 
-def target_key(phantom_seed: int | None, true_label: int) -> str:
-    """The name of a target in tables: ``T<label+1>``, prefixed ``p<seed>/`` on a
-    randomised phantom."""
-    return (f"p{phantom_seed}/" if phantom_seed is not None else "") + f"T{true_label + 1}"
+SAME_TARGET_MM = 5.0
+"""Two needles aimed at true lesions of the same label on the same phantom whose true centres
+are this close (mm) went into the same target."""
+
+
+def needles_of(data: AttemptData) -> list[tuple[dict[str, Any], int]]:
+    """The attempt's ground-truth results aimed at a true lesion, with that lesion's label."""
+    report = data.report or {}
+    truth = report.get("truth") or {}
+    true_of = {m["estimate_label"]: m["true_label"] for m in truth.get("matches") or []
+               if m.get("estimate_label") is not None and m.get("true_label") is not None}
+    out = []
+    for r in truth_results(report):
+        label = r.get("true_label")
+        if label is None:
+            label = true_of.get(r["lesion_label"])
+        if label is not None and r.get("match") != "false_lesion":
+            out.append((r, int(label)))
+    return out
+
+
+def identify_targets(data: list[AttemptData]) -> dict[tuple[str, int, int], str]:
+    """Name the targets across every profile and attempt: (profile, attempt, estimate label)
+    -> ``T<k>`` (``p<seed>/T<k>`` on the randomised phantom ``seed``).
+
+    The simulated phantom places its targets from the run's seed unless the profile fixes them
+    (``lesion_offsets_m``) or a phantom seed is given, so a true label alone does not name a
+    target. Two needles go into the same target when they are on the same phantom seed, aim at
+    the same true label and their true centres are within :data:`SAME_TARGET_MM`; targets are
+    numbered in order of first appearance (attempt, then profile order), so attempt *i* of
+    every mode names its targets alike.
+    """
+    groups: list[tuple[int | None, int, list[list[float]], str]] = []
+    counters: dict[int | None, int] = {}
+    names: dict[tuple[str, int, int], str] = {}
+    for d in sorted(data, key=lambda d: d.spec.index):  # stable: profile order kept
+        if d.outcome is None:
+            continue
+        seed = d.spec.phantom_seed
+        for r, label in needles_of(d):
+            xyz = [1e3 * c for c in r["target_true"]]
+            found = None
+            for g_seed, g_label, pts, name in groups:
+                if g_seed != seed or g_label != label:
+                    continue
+                centre = [statistics.fmean(p[k] for p in pts) for k in range(3)]
+                if math.dist(centre, xyz) <= SAME_TARGET_MM:
+                    pts.append(xyz)
+                    found = name
+                    break
+            if found is None:
+                counters[seed] = counters.get(seed, 0) + 1
+                found = (f"p{seed}/" if seed is not None else "") + f"T{counters[seed]}"
+                groups.append((seed, label, [xyz], found))
+            names[(d.spec.name, d.spec.index, r["lesion_label"])] = found
+    return names
+
+
+def target_order(name: str) -> tuple[int, int]:
+    """Sort key of a target name (``T3``, ``p2/T1``): phantom seed, then number."""
+    prefix, _, number = name.rpartition("T")
+    return (int(prefix.strip("p/") or -1), int(number))
 
 
 @dataclass
@@ -89,6 +147,7 @@ class _Target:
     phantom_seed: int | None
     true_label: int
     coords: list[list[float]] = field(default_factory=list)
+    seeds: list[int] = field(default_factory=list)
     errors_mm: list[float] = field(default_factory=list)
     times_s: list[float] = field(default_factory=list)
     needles: int = 0
@@ -96,24 +155,19 @@ class _Target:
     successes: int = 0
 
 
-def _attempt_targets(data: AttemptData, targets: dict[tuple[int, int], _Target]) -> None:
-    """Add one attempt's needles to the per-target rows (keyed by phantom seed, true label)."""
+def _attempt_targets(data: AttemptData, targets: dict[str, _Target],
+                     names: dict[tuple[str, int, int], str]) -> None:
+    """Add one attempt's needles to the per-target rows (named by :func:`identify_targets`)."""
     report = data.report or {}
     duration = {i["plan"]["lesion_label"]: i["duration_s"]
                 for i in report.get("insertions") or []}
     truth = report.get("truth") or {}
-    true_of = {m["estimate_label"]: m["true_label"] for m in truth.get("matches") or []
-               if m.get("estimate_label") is not None and m.get("true_label") is not None}
     success = {t["lesion_label"]: bool(t["success"]) for t in truth.get("targets") or []}
-    seed = data.spec.phantom_seed
-    for r in truth_results(report):
-        label = r.get("true_label")
-        if label is None:
-            label = true_of.get(r["lesion_label"])
-        if label is None or r.get("match") == "false_lesion":
-            continue
-        t = targets.setdefault((-1 if seed is None else seed, label), _Target(seed, label))
+    for r, label in needles_of(data):
+        name = names[(data.spec.name, data.spec.index, r["lesion_label"])]
+        t = targets.setdefault(name, _Target(data.spec.phantom_seed, label))
         t.needles += 1
+        t.seeds.append(data.spec.seed)
         t.coords.append([1e3 * c for c in r["target_true"]])
         if r.get("error_m") is not None:
             t.errors_mm.append(1e3 * r["error_m"])
@@ -123,8 +177,10 @@ def _attempt_targets(data: AttemptData, targets: dict[tuple[int, int], _Target])
             t.times_s.append(duration[r["lesion_label"]])
 
 
-def summarise_profile(name: str, attempts: list[AttemptData]) -> dict[str, Any]:
-    """The ``summary.json`` entry of one profile (its attempts in attempt order)."""
+def summarise_profile(name: str, attempts: list[AttemptData],
+                      names: dict[tuple[str, int, int], str] | None = None) -> dict[str, Any]:
+    """The ``summary.json`` entry of one profile (its attempts in attempt order); ``names``
+    from :func:`identify_targets` over every profile (default: over these attempts)."""
     ended = [a for a in attempts if a.outcome is not None]
     failed = [a for a in ended if a.outcome is not None and a.outcome["status"] in FAILED]
     reports = [a.report for a in ended if a.report is not None]
@@ -148,16 +204,18 @@ def summarise_profile(name: str, attempts: list[AttemptData]) -> dict[str, Any]:
         force_max = round(max(c["force_max_n"] for c in contacts), 4)
         path_out = round(100.0 * sum(w * c["path_out_of_contact"]
                                      for w, c in zip(weights, contacts, strict=True)) / wsum, 4)
-    targets: dict[tuple[int, int], _Target] = {}
+    if names is None:
+        names = identify_targets(attempts)
+    targets: dict[str, _Target] = {}
     for a in ended:
-        _attempt_targets(a, targets)
+        _attempt_targets(a, targets, names)
     per_target = []
-    for key in sorted(targets):
+    for key in sorted(targets, key=target_order):
         t = targets[key]
         coords = [round(statistics.fmean(c[k] for c in t.coords), 2) for k in range(3)]
         per_target.append({
-            "target": target_key(t.phantom_seed, t.true_label), "phantom_seed": t.phantom_seed,
-            "true_label": t.true_label, "coordinates_mm": coords, "needles": t.needles,
+            "target": key, "phantom_seed": t.phantom_seed, "true_label": t.true_label,
+            "seeds": sorted(set(t.seeds)), "coordinates_mm": coords, "needles": t.needles,
             "measured": len(t.errors_mm), "hits": t.hits, "successes": t.successes,
             "mean_error_mm": _mean(t.errors_mm), "sd_error_mm": _sd(t.errors_mm),
             "mean_time_s": _mean(t.times_s)})
@@ -203,13 +261,14 @@ def summarise(plan: list[AttemptSpec], data: list[AttemptData], phantoms: int | 
     for d in sorted(data, key=lambda d: d.spec.index):
         by_name[d.spec.name].append(d)
     seeds = sorted({s.seed for s in plan})
+    targets = identify_targets(data)
     return {
         "schema_version": SUMMARY_SCHEMA,
         "attempts": len(seeds),
         "seeds": seeds,
         "phantoms": phantoms,
         "sets": list(sets),
-        "profiles": [summarise_profile(n, by_name[n]) for n in names],
+        "profiles": [summarise_profile(n, by_name[n], targets) for n in names],
     }
 
 
@@ -257,11 +316,7 @@ def table_md(summary: dict[str, Any]) -> str:
         head += [f"{n}: error (mm)", f"{n}: time (s)"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
-    def order(k: str) -> tuple[int, int]:
-        seed, _, label = k.rpartition("T")
-        return (int(seed.strip("p/") or -1), int(label))
-
-    for key in sorted(keys, key=order):
+    for key in sorted(keys, key=target_order):
         xyz = [statistics.fmean(c[i] for c in keys[key]) for i in range(3)]
         cells = [key, ", ".join(f"{v:.1f}" for v in xyz)]
         for n in names:

@@ -145,3 +145,22 @@ def test_an_error_without_a_message_is_listed(tmp_path: Path) -> None:
     summary = summarise([spec], collect([spec]), phantoms=None)
     assert summary["profiles"][0]["attempts_failed"] == 1
     assert "- a attempt 0: error: OSError: " in table_md(summary).splitlines()
+
+
+def test_a_target_is_a_true_lesion_of_the_phantom_the_attempt_ran_on(tmp_path: Path) -> None:
+    # The simulated phantom draws its targets from the run's seed: label 0 of seed 0 and
+    # label 0 of seed 1 are different lesions 30 mm apart, while under both modes seed 0's
+    # label 0 is one target (its centre moved 1 mm by the deformation).
+    specs = [AttemptSpec(profile=f"/p/{n}.yaml", name=n, index=i, seed=i, phantom_seed=None,
+                         sets=(), run_dir=str(tmp_path / n / str(i)))
+             for i in range(2) for n in ("a", "b")]
+    where = {("a", 0): T0, ("b", 0): (601.0, 10.0, 40.0), ("a", 1): (630.0, 10.0, 40.0),
+             ("b", 1): (630.0, 10.0, 40.0)}
+    for s in specs:
+        write_attempt(Path(s.run_dir), s.as_json(), [result(0, 0, 1.0 + s.index, True,
+                                                            where[s.name, s.index])],
+                      {0: 5.0}, [0], None, (1, 1))
+    a, b = summarise(specs, collect(specs), phantoms=None)["profiles"]
+    assert [(t["target"], t["seeds"], t["mean_error_mm"]) for t in a["per_target"]] == \
+        [("T1", [0], 1.0), ("T2", [1], 2.0)]
+    assert [t["target"] for t in b["per_target"]] == ["T1", "T2"]
