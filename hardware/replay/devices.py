@@ -207,8 +207,17 @@ class ReplayArm(_SessionUser, Arm):
 
     @property
     def tool(self) -> ToolModel:
-        """The recorded nominal tool (the default tool model if the run recorded none)."""
-        return self.session.tool or ToolModel()
+        """The recorded nominal tool.
+
+        Raises:
+            RecordingError: the recording holds none (a run without a capture); a default
+                tool would stamp every frame with another probe pose.
+        """
+        tool = self.session.tool
+        if tool is None:
+            raise RecordingError(f"{self.session.folder / 'recording.json'}: no tool model "
+                                 "(the recorded run took no capture)")
+        return tool
 
     @property
     def description(self) -> RobotDescription:

@@ -140,3 +140,15 @@ def test_the_replay_planner_returns_the_recorded_path(tmp_path):
         planner.plan(samples.skin_patch())
     with pytest.raises(PlanningFailed, match="no recording"):
         ReplayPlanner(ReplayConfig(), BuildContext()).plan(samples.skin_patch())
+
+
+def test_a_recording_without_a_tool_is_refused_not_defaulted(tmp_path):
+    import json
+
+    record(tmp_path)
+    manifest = tmp_path / "recording" / "recording.json"
+    doc = json.loads(manifest.read_text())
+    manifest.write_text(json.dumps({**doc, "tool": None}))
+    us, arm, _ = rig(tmp_path)
+    with us, arm, pytest.raises(RecordingError, match=r"recording\.json: no tool model"):
+        _ = arm.tool
