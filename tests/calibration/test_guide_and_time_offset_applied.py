@@ -62,3 +62,17 @@ def test_the_run_commands_the_corrected_angle_and_waits_out_the_latency(
     frames = fakes.JOURNAL.count("ultrasound.frame")  # scan, confirmation and needle frames
     assert frames > report.frames > 0
     assert len(waited) == (frames if calibrated else 0)
+
+
+def test_an_offset_that_takes_the_guide_out_of_its_range_skips_the_lesion(
+        registry: Registry, write_profile: Any, tmp_path: Path) -> None:
+    cal = CalibrationFile(profile="fake", results={
+        "guide": CalibrationResult(kind="guide", guide=GuideFit(
+            slope_px_per_rad=75.0, intercept_px=20.0, offset_rad=1.0))})
+    data = fakes.full_profile_data()
+    data["calibration"] = str(calfile.write(tmp_path / "far.calibration.yaml", cal))
+    profile = load_profile(write_profile(data), registry)
+    report = Engine(profile, out_dir=tmp_path / "run", registry=registry).run()
+    sub = next(s for s in report.steps if s.step == "needle[0]")
+    assert sub.status == "skipped" and "outside the guide's range" in (sub.error or "")
+    assert "needle.set_angle" not in fakes.JOURNAL and not report.insertions

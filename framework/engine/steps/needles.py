@@ -93,8 +93,13 @@ class Needles(Step):
         # the controller keeps holding the probe while the needle moves (takes_wait)
         hold = {"wait": lambda dt: ctl.hold(arm, dt)} if takes_wait(needle.insert) else {}
         # the guide's calibrated offset (true − commanded): command the angle that gives the plan's
-        needle.set_angle(plan.angle_rad - guide_offset_rad(getattr(rig, "calibration", None)),
-                         **hold)
+        command = plan.angle_rad - guide_offset_rad(getattr(rig, "calibration", None))
+        guide = arm.tool.needle_guide
+        if not guide.angle_min_rad - 1e-9 <= command <= guide.angle_max_rad + 1e-9:
+            raise StepSkipped(f"the guide angle {np.rad2deg(command):.1f}° (planned "
+                              f"{np.rad2deg(plan.angle_rad):.1f}° less the calibrated offset) is "
+                              "outside the guide's range", TargetUnreachable("guide range"))
+        needle.set_angle(command, **hold)
         ctx.data["needle_inserted"] = True
         st = needle.insert(plan.depth_m, **hold)
         t_end = ctx.device_time() or t_start
