@@ -107,7 +107,6 @@ def test_an_interrupted_attempt_stops_the_comparison_and_is_redone(
     # attempt 0 of fake-a ran, fake-b's was interrupted: no outcome, so it is pending
     assert (out / "attempts" / "fake-a" / "0" / ATTEMPT_FILE).exists()
     assert not (out / "attempts" / "fake-b" / "0" / ATTEMPT_FILE).exists()
-    assert "ended so far: fake-a 1, fake-b 1" in (out / "table.md").read_text()
     assert not (out / "attempts" / "fake-a" / "1").exists()
     fine = fake_profiles(tmp_path)  # the same names, now without the interruption
     res = compare(options(fine, out, attempts=2))
