@@ -9,7 +9,9 @@ world:
   params:
     calibration:
       board: {}             # hardware/sim/calibration_targets.py: BoardConfig defaults
-      bead: {}              # BeadConfig defaults (in soft tissue, away from the liver)
+      beads:                # two beads in soft tissue, away from the liver, 25 and 60 mm deep
+        - {position_m: [0.68, -0.16, 0.163]}
+        - {position_m: [0.68, -0.13, 0.129]}
     errors:                 # the default error model (calibration errors, speckle, noise,
       tissue_compression: 0.0   # latency...) but a rigid bead phantom (water or stiff agar):
                                 # compression would move the bead between views

@@ -30,8 +30,8 @@ from pydantic import Field
 from autobiopsy import transforms as tf
 from autobiopsy.model import Config
 
-__all__ = ["BeadConfig", "BoardConfig", "CalibrationTargets", "Sphere", "add_board",
-           "board_image", "with_bead"]
+__all__ = ["DEFAULT_BEADS", "BeadConfig", "BoardConfig", "CalibrationTargets", "Sphere",
+           "add_board", "board_image", "with_bead"]
 
 FloatArray = NDArray[np.float64]
 
@@ -85,7 +85,7 @@ class BeadConfig(Config):
         echogenicity: scatterer amplitude factor (soft tissue 1): a bright point target.
     """
 
-    position_m: tuple[float, float, float] = (0.68, -0.16, 0.156)
+    position_m: tuple[float, float, float] = (0.68, -0.16, 0.163)
     radius_m: float = Field(default=0.0012, gt=0.0002, le=0.01)
     echogenicity: float = Field(default=100.0, gt=1.0)
 
@@ -107,11 +107,19 @@ class CalibrationTargets(Config):
 
     Attributes:
         board: the ChArUco board on the table, or None.
-        bead: the bead in the tissue, or None.
+        beads: beads in the tissue (none by default); :data:`DEFAULT_BEADS` are two at
+            different depths (a point target seen at one depth only leaves the probe's tilt
+            about its lateral axis undetermined, see ``plugins/calibration/probe.py``).
     """
 
     board: BoardConfig | None = None
-    bead: BeadConfig | None = None
+    beads: list[BeadConfig] = Field(default_factory=list)
+
+
+DEFAULT_BEADS: tuple[tuple[float, float, float], ...] = ((0.68, -0.16, 0.163),
+                                                        (0.68, -0.13, 0.129))
+"""Two bead positions (B, m) in the default mannequin's soft tissue, away from the liver,
+about 25 and 60 mm below the skin; ``ProbeConfig``'s defaults aim at them."""
 
 
 def _dictionary(name: str) -> Any:

@@ -140,12 +140,12 @@ class SimWorld(World):
         # --- patient and contact
         self.phantom = Phantom(cfg.phantom, seed=self.seed,
                                keypoint_placement_sd_m=self.errors.keypoint_placement_sd_m)
-        #: small structures the scanner must sample finely (the calibration bead)
+        #: small structures the scanner must sample finely (the calibration beads)
         self.calibration_spheres: list[Sphere] = []
-        if cfg.calibration.bead is not None:  # the probe calibration's point target
+        for bead in cfg.calibration.beads:  # the probe calibration's point targets
             self.phantom.tissue = with_bead(self.phantom.tissue,  # type: ignore[method-assign]
-                                            cfg.calibration.bead)
-            self.calibration_spheres.append(cfg.calibration.bead.sphere())
+                                            bead)
+            self.calibration_spheres.append(bead.sphere())
         self.contact = TissueContact(self.phantom, probe=self.tool.probe, config=cfg.contact,
                                      errors=self.errors, rng=self.rng("contact/force_noise"))
         # --- physics

@@ -6,7 +6,7 @@ Positions are in the robot base frame B, metres; angles in radians.
 
 from __future__ import annotations
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from autobiopsy.model import Config
 
@@ -44,9 +44,11 @@ class ProbeConfig(Config):
     """Probe calibration (``T_E^U``) with a point target (a bead) imaged from several poses.
 
     Attributes:
-        bead_guess_m: roughly where the bead is (B): the probe is aimed there and the bead is
-            searched near its expected pixel; the solver finds the bead's position itself.
-        depth_m: the bead's depth below the skin (the probe face is put that far above it).
+        beads_m: roughly where the beads are (B): the probe is aimed at each in turn and a
+            bead is searched near its expected pixel; the solver finds their positions itself.
+            Two or more at different depths: with one depth the probe's tilt about its
+            lateral axis is not observable.
+        depths_m: each bead's depth below the skin (the probe face is put that far above).
         lateral_m: the bead's lateral positions in the image (U x: -, 0, +).
         views: probe poses to image the bead from; min_views: fewest usable ones.
         tilt_rad: largest rocking/tilting of the probe about the bead (poses must vary in
@@ -61,10 +63,11 @@ class ProbeConfig(Config):
         min_contrast: a bead must be this many times brighter than the image median.
     """
 
-    bead_guess_m: _Vec3 = (0.68, -0.16, 0.156)
-    depth_m: float = Field(default=0.031, gt=0.005, le=0.09)
-    lateral_m: float = Field(default=0.020, ge=0.0, le=0.04)
-    views: int = Field(default=12, ge=1, le=100)
+    beads_m: list[_Vec3] = Field(default_factory=lambda: [(0.68, -0.16, 0.163),
+                                                          (0.68, -0.13, 0.129)], min_length=1)
+    depths_m: list[float] = Field(default_factory=lambda: [0.025, 0.060], min_length=1)
+    lateral_m: float = Field(default=0.025, ge=0.0, le=0.04)
+    views: int = Field(default=16, ge=1, le=100)
     min_views: int = Field(default=10, ge=3, le=100)
     tilt_rad: float = Field(default=0.30, ge=0.0, le=0.6)
     sweep_m: float = Field(default=0.004, gt=0.0, le=0.02)
@@ -72,3 +75,10 @@ class ProbeConfig(Config):
     dwell_s: float = Field(default=0.08, ge=0.0, le=2.0)
     window_px: int = Field(default=60, ge=5, le=512)
     min_contrast: float = Field(default=2.0, gt=1.0)
+
+    @model_validator(mode="after")
+    def _one_depth_per_bead(self) -> ProbeConfig:
+        if len(self.depths_m) != len(self.beads_m):
+            raise ValueError(f"depths_m has {len(self.depths_m)} values for "
+                             f"{len(self.beads_m)} beads_m")
+        return self

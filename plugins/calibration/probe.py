@@ -1,6 +1,7 @@
 """Probe calibration (``T_E^U``) with a point target: the classic bead calibration.
 
-The probe images a small bright bead from ``ProbeConfig.views`` poses. Every pose keeps the
+The probe images small bright beads (two, at different depths, by default) from
+``ProbeConfig.views`` poses, aimed at each bead in turn. Every pose keeps the
 bead on the probe's image plane: it is a rotation of the probe *about the bead* (rocking in the
 image plane, tilting out of it, spinning about the beam) with the bead placed at a different
 lateral position in the image, the probe face on the skin above it (``contact``).
@@ -10,15 +11,20 @@ coordinates per view; the bead lies on the plane only within the slice thickness
 bead always at the same image point, only ``T_E^U`` applied to that point is determined (as in
 a pivot calibration), not the transform; translations of the probe alone do not change that.
 Rotations about different axes, with the bead at different image positions, make the rotation
-and the translation of ``T_E^U`` observable. The elevation (out-of-plane) coordinate is not in
-the image at all: each view therefore **sweeps the probe across the bead** along its elevation
-axis (``sweep_m``, ``sweep_steps``) and takes the bead's elevation as the brightness-weighted
-centre of the sweep (the bead is brightest when the slice is centred on it).
+and the translation of ``T_E^U`` observable, but one more degeneracy stays: a tilt of the
+image plane about its lateral axis and a shift along its normal leave every point at one
+depth where it was, hence **beads at two depths** (a single bead would need views that see it
+at very different depths, which a probe on the skin cannot give). The elevation
+(out-of-plane) coordinate is not in the image at all: each view therefore **sweeps the
+probe across the bead** along its elevation axis (``sweep_m``, ``sweep_steps``) and takes the
+bead's elevation as the midpoint of where it appears and disappears (:func:`slice_centre`).
+Frames are taken with the probe at rest (``dwell_s``), so the stream's latency does not
+matter.
 
 Each frame's bead pixel is the brightest compact blob near where the bead is expected (the
 smoothed image's maximum in a window, then the intensity-weighted centroid of the pixels above
 half its height over the local background: sub-pixel); it is lifted to the probe frame by the
-nominal pixel mapping (:func:`autobiopsy.imaging.pixels_to_probe`). The bead position in B and
+nominal pixel mapping (:func:`autobiopsy.imaging.pixels_to_probe`). The bead positions in B and
 ``T_E^U`` are then solved jointly by least squares (``scipy.optimize.least_squares``) over
 ``T_B^E_k · T_E^U · q_k = p_bead`` for every view k. Residual: the RMS distance (mm) of the
 lifted bead positions from their fitted point, with the nominal and with the calibrated
@@ -59,11 +65,13 @@ __all__ = ["BeadView", "ProbeCalibrator", "find_bead", "slice_centre", "solve_po
 
 @dataclass(frozen=True)
 class BeadView:
-    """One usable view: the flange pose ``T_B_E`` (4, 4) of its reference frame and the bead
-    in that frame's probe frame U, ``q_u`` (3,) metres (elevation from the sweep)."""
+    """One usable view: the flange pose ``T_B_E`` (4, 4) of its reference frame, the bead
+    in that frame's probe frame U, ``q_u`` (3,) metres (elevation from the sweep), and which
+    bead it is (``bead``, an index)."""
 
     T_B_E: FloatArray
     q_u: FloatArray
+    bead: int = 0
 
 
 def find_bead(frame: UltrasoundFrame, near_px: FloatArray | None, window_px: int,
@@ -135,31 +143,40 @@ def slice_centre(ys: FloatArray, heights: FloatArray) -> float | str:
     return 0.5 * (cross(i - 1, i) + cross(j + 1, j))
 
 
+def _lifted(views: list[BeadView], T_E_U: FloatArray) -> FloatArray:
+    return np.array([(v.T_B_E @ T_E_U)[:3, :3] @ v.q_u + (v.T_B_E @ T_E_U)[:3, 3]
+                     for v in views])
+
+
 def solve_point_target(views: list[BeadView], T_E_U0: FloatArray
                        ) -> tuple[FloatArray, FloatArray, float]:
-    """``(T_E_U, p_bead (3,) in B, RMS residual in metres)`` by least squares from the
-    initial ``T_E_U0``."""
+    """``(T_E_U, bead positions (n, 3) in B, RMS residual in metres)`` by least squares from
+    the initial ``T_E_U0``; every bead index in ``views`` is one unknown point."""
     from scipy.optimize import least_squares
 
-    def lifted(T_E_U: FloatArray) -> FloatArray:
-        return np.array([(v.T_B_E @ T_E_U)[:3, :3] @ v.q_u + (v.T_B_E @ T_E_U)[:3, 3]
-                         for v in views])
-
-    p0 = lifted(T_E_U0).mean(axis=0)
+    index = np.array([v.bead for v in views])
+    ids = sorted(set(index.tolist()))
+    which = np.searchsorted(ids, index)
+    first = _lifted(views, T_E_U0)
+    p0 = np.array([first[which == i].mean(axis=0) for i in range(len(ids))])
 
     def residual(x: FloatArray) -> FloatArray:
-        return (lifted(from_vec(x[:6])) - x[6:9]).ravel()
+        beads = x[6:].reshape(-1, 3)
+        return (_lifted(views, from_vec(x[:6])) - beads[which]).ravel()
 
-    sol = least_squares(residual, np.concatenate([to_vec(T_E_U0), p0]), method="lm",
-                        x_scale=np.r_[np.full(3, 0.01), np.full(6, 0.001)])
-    T_E_U = from_vec(sol.x[:6])
+    sol = least_squares(residual, np.concatenate([to_vec(T_E_U0), p0.ravel()]), method="lm",
+                        x_scale=np.r_[np.full(3, 0.01), np.full(3 + p0.size, 0.001)])
     rms = float(np.sqrt(np.mean(np.sum(residual(sol.x).reshape(-1, 3) ** 2, axis=1))))
-    return T_E_U, sol.x[6:9], rms
+    return from_vec(sol.x[:6]), sol.x[6:].reshape(-1, 3), rms
 
 
 def _spread(views: list[BeadView], T_E_U: FloatArray) -> float:
-    pts = np.array([(v.T_B_E @ T_E_U)[:3, :3] @ v.q_u + (v.T_B_E @ T_E_U)[:3, 3] for v in views])
-    return float(np.sqrt(np.mean(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1))))
+    """RMS distance of the lifted bead positions from their bead's mean, metres."""
+    pts = _lifted(views, T_E_U)
+    index = np.array([v.bead for v in views])
+    d2 = [np.sum((pts[index == i] - pts[index == i].mean(axis=0)) ** 2, axis=1)
+          for i in sorted(set(index.tolist()))]
+    return float(np.sqrt(np.mean(np.concatenate(d2))))
 
 
 class ProbeCalibrator(Calibrator):
@@ -173,22 +190,25 @@ class ProbeCalibrator(Calibrator):
 
     def rotations(self) -> list[tuple[float, float, float, float]]:
         """Per view: (tilt about U x, rock about U y, spin about U z) in radians and the
-        bead's lateral position in the image (U x, metres)."""
+        bead's lateral position in the image (U x, metres). View k looks at bead
+        ``k % len(beads_m)``."""
         t, lat = self.config.tilt_rad, self.config.lateral_m
         base = [(0.0, 0.0, 0.0, 0.0), (0.0, t, 0.0, -lat), (0.0, -t, 0.0, lat),
                 (t, 0.0, 0.0, 0.0), (-t, 0.0, 0.0, 0.0), (0.0, 0.0, 0.5, lat),
                 (0.0, 0.0, -0.5, -lat), (t / 2, t / 2, 0.3, 0.0), (-t / 2, t / 2, -0.3, lat),
                 (t / 2, -t / 2, -0.3, -lat), (-t / 2, -t / 2, 0.3, 0.0), (0.0, t / 2, 1.0, lat)]
-        return [base[k % len(base)] for k in range(self.config.views)]
+        n = len(self.config.beads_m)
+        return [base[(k // n) % len(base)] for k in range(self.config.views)]
 
-    def view_pose(self, bead_b: FloatArray, view: tuple[float, float, float, float]
-                  ) -> FloatArray:
+    def view_pose(self, bead_b: FloatArray, view: tuple[float, float, float, float],
+                  depth_m: float) -> FloatArray:
         """The probe pose ``T_B_U`` (4, 4) of one view: pointing down (U x = B x) then
-        rotated about the bead, the bead at (lateral, 0, depth) in U."""
+        rotated about the bead (``depth_m`` below the skin), the bead at (lateral, 0, depth)
+        in U."""
         a, b, c, lateral = view
         R0 = np.diag([1.0, -1.0, -1.0])  # z down, x along B x
         R = R0 @ tf.rotz(c) @ tf.rotx(a) @ tf.roty(b)
-        depth = self.config.depth_m / max(np.cos(a) * np.cos(b), 0.5)
+        depth = depth_m / max(np.cos(a) * np.cos(b), 0.5)
         return tf.make(R, bead_b - R @ np.array([lateral, 0.0, depth]))
 
     def _view(self, arm: Arm, ultrasound: UltrasoundSource, controller: Controller,
@@ -259,7 +279,7 @@ class ProbeCalibrator(Calibrator):
         q[1] = centre
         log.info("probe view %d: bead at (%.1f, %.2f, %.1f) mm in U (%d frames)", k,
                  *(q * 1e3), len(qs))
-        return BeadView(T_B_E=frames[n // 2][0], q_u=q)
+        return BeadView(T_B_E=frames[n // 2][0], q_u=q, bead=self._bead_index)
 
     def calibrate(self, rig: Rig, log: logging.Logger) -> CalibrationResult:
         """Image the bead from every view, solve, and report (see the module docstring)."""
@@ -268,14 +288,15 @@ class ProbeCalibrator(Calibrator):
         ultrasound: UltrasoundSource = rig.one("ultrasound")
         controller: Controller = rig.one("controller")
         tool_T_E_U = np.asarray(arm.tool.T_E_U.matrix, dtype=float)
-        self._bead = np.asarray(cfg.bead_guess_m, dtype=float)
         probe = ultrasound.frame()
         self._frame_geometry = (probe.spacing_mm, probe.origin_px)
         views: list[BeadView] = []
         reasons: list[str] = []
         for k, view in enumerate(self.rotations()):
-            found = self._view(arm, ultrasound, controller, self.view_pose(self._bead, view),
-                               tool_T_E_U, log, k)
+            self._bead_index = k % len(cfg.beads_m)
+            self._bead = np.asarray(cfg.beads_m[self._bead_index], dtype=float)
+            pose = self.view_pose(self._bead, view, cfg.depths_m[self._bead_index])
+            found = self._view(arm, ultrasound, controller, pose, tool_T_E_U, log, k)
             if isinstance(found, str):
                 log.warning("probe calibration: %s", found)
                 reasons.append(found)
@@ -295,4 +316,4 @@ class ProbeCalibrator(Calibrator):
             views=Views(used=len(views), rejected=len(reasons), reasons=reasons),
             extra={"change_mm": float(np.linalg.norm(T_E_U[:3, 3] - T_E_U_nom[:3, 3]) * 1e3),
                    "change_deg": rotation_deg(T_E_U, T_E_U_nom),
-                   "bead_b_m": [float(v) for v in bead]})
+                   "beads_b_m": [float(v) for v in bead.ravel()]})

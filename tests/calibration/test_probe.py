@@ -1,0 +1,98 @@
+"""Probe calibration: the bead is found in a rendered B-mode frame within 1 mm, the
+slice centre of an elevation sweep is where its half-maximum edges are symmetric, and the
+point-target solver recovers seeded injected T_E^U errors (and zero) from views rotated
+about the bead."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autobiopsy import transforms as tf
+from autobiopsy.context import BuildContext
+from autobiopsy.hardware.sim.calibration_targets import BeadConfig, with_bead
+from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel
+from autobiopsy.hardware.sim.phantom import Phantom, PhantomConfig
+from autobiopsy.hardware.sim.ultrasound_model import BModeSimulator
+from autobiopsy.hardware.sim.world import perturb
+from autobiopsy.imaging import pixels_to_probe
+from autobiopsy.model import UltrasoundFrame
+from autobiopsy.plugins.calibration.common import rotation_deg
+from autobiopsy.plugins.calibration.config import ProbeConfig
+from autobiopsy.plugins.calibration.probe import (
+    BeadView,
+    ProbeCalibrator,
+    find_bead,
+    slice_centre,
+    solve_point_target,
+)
+from autobiopsy.tool import ToolModel
+
+
+@pytest.fixture(scope="module")
+def scanner() -> tuple[BModeSimulator, object, BeadConfig]:
+    phantom = Phantom(PhantomConfig(center_xy_m=(0.66, 0.0)), seed=7)
+    bead = BeadConfig()
+    return (BModeSimulator(noise=ErrorModel().ultrasound, seed=3),
+            with_bead(phantom.tissue, bead), bead)
+
+
+@pytest.mark.parametrize("lateral_m,rock_rad", [(0.0, 0.0), (0.02, 0.0), (-0.02, 0.3)])
+def test_bead_found_within_a_millimetre(scanner, lateral_m: float, rock_rad: float):
+    sim, tissue, bead = scanner
+    b = np.asarray(bead.position_m)
+    R = np.diag([1.0, -1.0, -1.0]) @ tf.roty(rock_rad)
+    T_B_U = tf.make(R, b - R @ np.array([lateral_m, 0.0, 0.024]))
+    image = sim.render(tissue, T_B_U, targets=[bead.sphere()])
+    frame = UltrasoundFrame(image=image, spacing_mm=(0.2, 0.2), origin_px=(256.0, 0.0))
+    found = find_bead(frame, None, 60, 2.0)
+    assert not isinstance(found, str), found
+    q = pixels_to_probe(found[0][None, :], (0.2, 0.2), (256.0, 0.0))[0]
+    truth = tf.apply(tf.inverse(T_B_U), b[None, :])[0]
+    assert np.linalg.norm((q - truth)[[0, 2]]) < 1e-3
+
+
+def test_no_bead_in_a_frame_of_speckle_only(scanner):
+    sim, tissue, bead = scanner
+    b = np.asarray(bead.position_m) + [0.0, 0.01, 0.0]  # the slice 10 mm off the bead
+    R = np.diag([1.0, -1.0, -1.0])
+    image = sim.render(tissue, tf.make(R, b - R @ [0.0, 0.0, 0.024]), targets=[bead.sphere()])
+    frame = UltrasoundFrame(image=image, spacing_mm=(0.2, 0.2), origin_px=(256.0, 0.0))
+    assert isinstance(find_bead(frame, np.array([256.0, 125.0]), 60, 3.0), str)
+
+
+def test_slice_centre_is_the_midpoint_of_the_half_maximum_edges():
+    ys = np.linspace(-0.004, 0.004, 17)
+    heights = np.where(np.abs(ys - 0.0007) <= 0.0022, 150.0, 0.0)  # a plateau, any shape
+    heights[8] = 120.0  # speckle within it does not move the edges
+    assert slice_centre(ys, heights) == pytest.approx(0.0007, abs=2.5e-4)
+    assert isinstance(slice_centre(ys, np.full(17, 140.0)), str)  # no edge in the sweep
+
+
+def _views(T_E_U: np.ndarray, seed: int, noise_m: float) -> list[BeadView]:
+    """The calibrator's view poses around a bead, flange poses from the NOMINAL tool, the
+    bead seen through the TRUE one (plus measurement noise)."""
+    rng = np.random.default_rng(seed)
+    cfg = ProbeConfig()
+    cal = ProbeCalibrator(cfg, BuildContext(slot="calibration"))
+    nominal = ToolModel().T_E_U.matrix
+    out = []
+    for k, view in enumerate(cal.rotations()):
+        i = k % len(cfg.beads_m)
+        bead = np.asarray(cfg.beads_m[i])
+        T_B_E = cal.view_pose(bead, view, cfg.depths_m[i]) @ tf.inverse(nominal)
+        q = tf.apply(tf.inverse(T_B_E @ T_E_U), bead[None, :])[0]
+        out.append(BeadView(T_B_E=T_B_E, q_u=q + rng.normal(0.0, noise_m, 3), bead=i))
+    return out
+
+
+@pytest.mark.parametrize("seed,sd", [(0, 0.0), (1, 1.0), (2, 1.0), (3, 2.0)])
+def test_solver_recovers_injected_error(seed: int, sd: float):
+    nominal = ToolModel().T_E_U.matrix
+    true = perturb(nominal, Calibration(translation_sd_m=0.001 * sd,
+                                        rotation_sd_rad=0.003 * sd),
+                   np.random.default_rng(seed))
+    T_E_U, bead, rms = solve_point_target(_views(true, seed, 1e-4), nominal)
+    assert np.linalg.norm(T_E_U[:3, 3] - true[:3, 3]) < 1e-3
+    assert rotation_deg(T_E_U, true) < 0.3
+    assert np.linalg.norm(bead - np.asarray(ProbeConfig().beads_m)) < 1e-3 and rms < 3e-4
