@@ -168,3 +168,11 @@ class ChtCirConfig(HoughConfig):
     radius_search: tuple[float, float] | None = (0.6, 1.8)
     suppress_candidates: bool = True
     retest_alternatives: bool = True
+
+    @model_validator(mode="after")
+    def _radius_search(self) -> ChtCirConfig:
+        if self.radius_search is not None:
+            lo, hi = self.radius_search
+            if not 0.0 < lo <= 1.0 <= hi:
+                raise ValueError("radius_search must be (lo, hi) with 0 < lo <= 1 <= hi")
+        return self

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import autobiopsy
+from autobiopsy.errors import ConfigError
 from autobiopsy.model import UltrasoundFrame
 from autobiopsy.plugins.detection.cht_cir import best_radius, cir_margins
 from autobiopsy.plugins.detection.circle_pipeline import make_candidate, prepare
@@ -72,3 +73,9 @@ def test_each_part_recovers_its_lesions(switch, frames):
     n = sum(len(shipped(i)[1]) for i in frames)
     assert sum(found(on, i) for i in frames) == n
     assert sum(found(off, i) for i in frames) < n
+
+
+@pytest.mark.parametrize("bad", [(0.0, 1.5), (1.2, 1.8), (0.6, 0.9)])
+def test_radius_search_must_bracket_the_hough_radius(bad):
+    with pytest.raises(ConfigError, match="radius_search must be"):
+        autobiopsy.create("detector", "cht-cir", radius_search=bad)
