@@ -40,7 +40,7 @@ def _calibrated_class(cls: type) -> type:
         return cls
     if cls not in _CLASSES:
         def tool(self: Any) -> ToolModel:
-            return getattr(self, _ATTR)  # type: ignore[no-any-return]
+            return getattr(self, _ATTR)
 
         _CLASSES[cls] = type(cls.__name__, (cls,), {
             "tool": property(tool, doc="The calibrated tool model (see "
@@ -58,7 +58,7 @@ def nominal_tool(arm: Arm) -> ToolModel:
     if nominal_cls is None:
         return arm.tool
     prop = nominal_cls.tool
-    return prop.fget(arm)  # type: ignore[no-any-return]
+    return prop.fget(arm)
 
 
 def use_tool(arm: Arm, tool: ToolModel | None) -> None:

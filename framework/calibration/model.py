@@ -164,7 +164,7 @@ class CalibrationFile(_Strict):
     def to_data(self) -> dict[str, object]:
         """Plain data for the YAML file, kinds in :data:`KIND_NAMES` order."""
         return {"date": self.date, "profile": self.profile,
-                "results": {k: self.results[k].to_data()  # type: ignore[index]
+                "results": {k: self.results[k].to_data()
                             for k in KIND_NAMES if k in self.results}}
 
 
