@@ -58,8 +58,14 @@ def run_local(specs: Sequence[AttemptSpec], workers: int, done: Done) -> None:
                         done(_crashed(futures[fut], exc,
                                       persist=not isinstance(exc, BrokenProcessPool)))
         except BaseException:
-            for fut in remaining:
-                fut.cancel()
+            # Stop now, not after the attempts already handed to the workers: queued ones are
+            # cancelled and the running ones get SIGTERM, which the engine turns into a safe
+            # stop (an interrupted attempt writes no outcome and is redone next time).
+            procs = list((getattr(pool, "_processes", None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
+                if proc.is_alive():
+                    proc.terminate()
             raise
 
 
