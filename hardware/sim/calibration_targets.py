@@ -11,8 +11,13 @@ coordinates) so that the simulated camera (PyBullet's TinyRenderer) sees it. Its
 board's own: origin at the first chessboard corner of OpenCV's layout, x along the columns,
 y along the rows, z into the table) is :meth:`BoardConfig.T_B_T`.
 
-The bead is a sphere of high echogenicity in soft tissue: :func:`with_bead` wraps the
-phantom's tissue function so that the simulated scanner images it like any structure.
+The bead is, by default (``render: point``), a point reflector: a steel ball or crossed wire
+in water or agar is a strong specular reflector, so its image is the scanner's point-spread
+function (bright, compact, no speckle inside) at its true position, weighted by the elevation
+beam at its offset from the slice (``BModeSimulator.render(points=...)``, docs/simulation.md).
+``render: speckle`` paints it instead as a sphere of high echogenicity into the tissue
+(:func:`with_bead`): speckle × brightness, whose detected centre wanders by ±0.6 mm (RMS)
+from frame to frame — too lumpy for a calibration target, kept for comparison.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,24 +87,36 @@ class BeadConfig(Config):
     Attributes:
         position_m: the bead's centre, B.
         radius_m: its radius.
-        echogenicity: scatterer amplitude factor (soft tissue 1): a bright point target.
+        render: ``point``: a point reflector (the PSF at the centre, no speckle: a real bead
+            or crossed wire); ``speckle``: a sphere of ``echogenicity`` painted into the
+            tissue's speckle.
+        amplitude: the point reflector's echo amplitude relative to the tissue's RMS
+            amplitude (15: 23.5 dB above the tissue's mean, just under white at the default
+            50 dB dynamic range and -25 dB tissue level).
+        echogenicity: scatterer amplitude factor (soft tissue 1) of a ``speckle`` bead.
     """
 
     position_m: tuple[float, float, float] = (0.68, -0.16, 0.163)
     radius_m: float = Field(default=0.0012, gt=0.0002, le=0.01)
+    render: Literal["point", "speckle"] = "point"
+    amplitude: float = Field(default=15.0, gt=0.0, le=1000.0)
     echogenicity: float = Field(default=100.0, gt=1.0)
 
     def sphere(self) -> Sphere:
-        """The bead's bounding sphere, for the scanner's fine sampling."""
-        return Sphere(center=np.asarray(self.position_m, dtype=float), radius_m=self.radius_m)
+        """The bead's bounding sphere, for the scanner's fine sampling; it carries the point
+        reflector's ``amplitude`` (0 for a ``speckle`` bead)."""
+        return Sphere(center=np.asarray(self.position_m, dtype=float), radius_m=self.radius_m,
+                      amplitude=self.amplitude if self.render == "point" else 0.0)
 
 
 @dataclass(frozen=True)
 class Sphere:
-    """A sphere in B (centre (3,), radius, metres): what the scanner samples finely."""
+    """A sphere in B (centre (3,), radius, metres): what the scanner samples finely; with
+    ``amplitude`` > 0 also a point reflector at its centre (``PointLike``)."""
 
     center: FloatArray
     radius_m: float
+    amplitude: float = 0.0
 
 
 class CalibrationTargets(Config):
@@ -204,7 +221,10 @@ def add_board(client: int, T_W_B: FloatArray, cfg: BoardConfig, table_height_m: 
 def with_bead(tissue_fn: Callable[[Any], Any], bead: BeadConfig) -> Callable[[Any], Any]:
     """``tissue_fn`` (points (N, 3) in B -> a tissue sample with ``echogenicity``) with the
     bead painted in: points within the bead's radius get its echogenicity (where there is
-    tissue: a bead in air shows nothing)."""
+    tissue: a bead in air shows nothing). A ``point`` bead is not painted (the scanner draws
+    it, ``BeadConfig.sphere().amplitude``): ``tissue_fn`` is returned as it is."""
+    if bead.render == "point":
+        return tissue_fn
     centre = np.asarray(bead.position_m, dtype=float)
     r2 = bead.radius_m ** 2
     echo = np.float32(bead.echogenicity)

@@ -83,7 +83,8 @@ class SimUltrasound(UltrasoundSource):
             world.phantom.tissue, self._shown_pose(world),
             displacement_fn=contact.displacement, footprint_fn=contact.footprint_contact,
             needle=world.needle_polyline(),
-            targets=[*world.phantom.lesions, *getattr(world, "calibration_spheres", ())])
+            targets=[*world.phantom.lesions, *getattr(world, "calibration_spheres", ())],
+            points=[b for b in getattr(world, "calibration_spheres", ()) if b.amplitude > 0])
         frame = UltrasoundFrame(image=image, spacing_mm=self.config.spacing_mm,
                                 origin_px=(self.config.shape_px[1] / 2.0, 0.0),
                                 timestamp=float(world.time_s),

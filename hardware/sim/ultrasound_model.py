@@ -53,6 +53,7 @@ __all__ = [
     "BModeSimulator",
     "DisplacementFn",
     "FootprintFn",
+    "PointLike",
     "SphereLike",
     "TissueFn",
     "TissueLike",
@@ -94,6 +95,23 @@ class SphereLike(Protocol):
 
     @property
     def radius_m(self) -> float: ...
+
+
+class PointLike(Protocol):
+    """A point reflector (a calibration bead or crossed wire): a strong specular echo whose
+    image is the system's PSF at its position, with no speckle inside.
+
+    Attributes:
+        center: (3,) position in the base frame B, metres (reference, undeformed tissue).
+        amplitude: echo amplitude relative to unit-echogenicity tissue's RMS amplitude (so
+            20·log10(amplitude) dB above the tissue's mean level, in the image plane).
+    """
+
+    @property
+    def center(self) -> np.ndarray: ...
+
+    @property
+    def amplitude(self) -> float: ...
 
 
 TissueFn = Callable[[np.ndarray], TissueLike]
@@ -357,6 +375,7 @@ class BModeSimulator:
         footprint_fn: FootprintFn | None = None,
         needle: NeedleTruth | np.ndarray | None = None,
         targets: Sequence[SphereLike] = (),
+        points: Sequence[PointLike] = (),
     ) -> np.ndarray:
         """One B-mode frame (H, W) uint8 from the probe at ``T_B_U`` (4 × 4, metres).
 
@@ -374,6 +393,9 @@ class BModeSimulator:
                 structures, e.g. ``Phantom.lesions``: the adaptive sampling queries every
                 node of each block that reaches one, so a target smaller than a block is
                 imaged as with full sampling. Empty: blocks are judged by their corners.
+            points: point reflectors (calibration beads): each adds the PSF at its position,
+                weighted by the elevation beam at its offset from the slice (see
+                :meth:`_point_echoes`).
         """
         s = self.settings
         L, S = s.n_lines, s.n_samples
@@ -409,6 +431,8 @@ class BModeSimulator:
             im *= echo_f
         else:
             re, im = echo_f, np.zeros_like(echo_f)
+        if points:
+            re = re + self._point_echoes(T, points, displacement_fn)
         if needle is not None:
             w = self._needle_weight(T, needle)
             if w is not None:
@@ -688,6 +712,44 @@ class BModeSimulator:
         z_r = 3.54 * lam * fd * fd
         z = np.asarray(depth_m, dtype=np.float64)
         out: np.ndarray = w0 * np.sqrt(1.0 + ((z - s.elevation_focus_m) / z_r) ** 2)
+        return out
+
+    def _point_echoes(self, T_B_U: np.ndarray, points: Sequence[PointLike],
+                      displacement_fn: DisplacementFn | None = None) -> F32:
+        """Impulses (L, S) of the point reflectors before the PSF: each point's amplitude,
+        times the elevation beam's amplitude profile at its offset y from the slice (a
+        Gaussian of FWHM :meth:`elevation_fwhm_m` at its depth, as for the needle), split
+        bilinearly between the four scan-line samples around it (this keeps its centroid at
+        its position, to a fraction of a sample), scaled so that the PSF's peak is
+        ``amplitude`` times the tissue's RMS amplitude. With ``displacement_fn`` the point
+        is drawn where the tissue has moved it (``c − u(c) = reference``, two fixed-point
+        steps)."""
+        s = self.settings
+        L, S = s.n_lines, s.n_samples
+        out = np.zeros((L, S), np.float32)
+        peak = float(self._k_ax.max()) * float(self._k_lat.max())
+        R = self.probe.radius_m
+        Tinv = np.linalg.inv(T_B_U)
+        for pt in points:
+            c = np.asarray(pt.center, dtype=np.float64).reshape(3)
+            if displacement_fn is not None:
+                ref = c.copy()
+                for _ in range(2):
+                    c = ref + np.asarray(displacement_fn(c[None, :]), float).reshape(3)
+            x, y, z = Tinv[:3, :3] @ c + Tinv[:3, 3]
+            rho, theta = math.hypot(x, z + R), math.atan2(x, z + R)
+            j = (rho - R) / self.d_r
+            i = (theta - float(self.line_angles[0])) / self.d_theta
+            if not (0.0 <= i <= L - 1 and 0.0 <= j <= S - 1):
+                continue
+            sd_el = float(self.elevation_fwhm_m(z)) / 2.355
+            a = float(pt.amplitude) * math.exp(-0.5 * (y / sd_el) ** 2) / peak
+            i0, j0 = min(int(i), L - 2), min(int(j), S - 2)
+            fi, fj = i - i0, j - j0
+            out[i0, j0] += a * (1 - fi) * (1 - fj)
+            out[i0 + 1, j0] += a * fi * (1 - fj)
+            out[i0, j0 + 1] += a * (1 - fi) * fj
+            out[i0 + 1, j0 + 1] += a * fi * fj
         return out
 
     def _needle_weight(self, T_B_U: np.ndarray,

@@ -15,7 +15,7 @@ from autobiopsy.hardware.sim.error_model import Calibration, ErrorModel
 from autobiopsy.hardware.sim.phantom import Phantom, PhantomConfig
 from autobiopsy.hardware.sim.ultrasound_model import BModeSimulator
 from autobiopsy.hardware.sim.world import perturb
-from autobiopsy.imaging import pixels_to_probe
+from autobiopsy.imaging import pixels_to_probe, probe_to_pixels
 from autobiopsy.model import UltrasoundFrame
 from autobiopsy.plugins.calibration.common import rotation_deg
 from autobiopsy.plugins.calibration.config import ProbeConfig
@@ -37,26 +37,84 @@ def scanner() -> tuple[BModeSimulator, object, BeadConfig]:
             with_bead(phantom.tissue, bead), bead)
 
 
-@pytest.mark.parametrize("lateral_m,rock_rad", [(0.0, 0.0), (0.02, 0.0), (-0.02, 0.3)])
-def test_bead_found_within_a_millimetre(scanner, lateral_m: float, rock_rad: float):
-    sim, tissue, bead = scanner
+def _coupled(lateral_u: np.ndarray) -> np.ndarray:
+    """Every face position on the skin (what the contact model gives a probe pressed on)."""
+    return np.ones(len(lateral_u), dtype=bool)
+
+
+def _bead_error_mm(sim: BModeSimulator, tissue, bead: BeadConfig, offset_u: np.ndarray,
+                   rock_rad: float) -> np.ndarray:
+    """(lateral, axial) mm of the detected bead from its true projection, the bead at
+    ``offset_u`` (x lateral, y elevation, z depth; m) in U of a probe rocked by ``rock_rad``."""
     b = np.asarray(bead.position_m)
     R = np.diag([1.0, -1.0, -1.0]) @ tf.roty(rock_rad)
-    T_B_U = tf.make(R, b - R @ np.array([lateral_m, 0.0, 0.024]))
-    image = sim.render(tissue, T_B_U, targets=[bead.sphere()])
+    T_B_U = tf.make(R, b - R @ offset_u)
+    points = [bead.sphere()] if bead.render == "point" else []
+    image = sim.render(tissue, T_B_U, footprint_fn=_coupled, targets=[bead.sphere()],
+                       points=points)
     frame = UltrasoundFrame(image=image, spacing_mm=(0.2, 0.2), origin_px=(256.0, 0.0))
-    found = find_bead(frame, None, 60, 2.0)
+    truth = tf.apply(tf.inverse(T_B_U), b[None, :])[0]
+    found = find_bead(frame, probe_to_pixels(truth[None, :])[0] + 4.0, 40, 2.0)
     assert not isinstance(found, str), found
     q = pixels_to_probe(found[0][None, :], (0.2, 0.2), (256.0, 0.0))[0]
-    truth = tf.apply(tf.inverse(T_B_U), b[None, :])[0]
-    assert np.linalg.norm((q - truth)[[0, 2]]) < 1e-3
+    return np.asarray((q - truth)[[0, 2]] * 1e3)
+
+
+@pytest.mark.parametrize("lateral_m,elevation_m,rock_rad",
+                         [(0.0, 0.0, 0.0), (0.02, 0.0007, 0.0), (-0.02, -0.001, 0.3)])
+def test_point_bead_found_within_a_fifth_of_a_millimetre(scanner, lateral_m: float,
+                                                         elevation_m: float, rock_rad: float):
+    sim, tissue, bead = scanner
+    err = _bead_error_mm(sim, tissue, bead, np.array([lateral_m, elevation_m, 0.024]), rock_rad)
+    assert np.all(np.abs(err) < 0.2), err
+
+
+def test_a_speckle_bead_wanders_a_point_bead_does_not(scanner):
+    """The cause of the probe calibration's error before point reflectors: a bead painted
+    into the speckle is found up to millimetres off, frame to frame; the PSF of a point is
+    not."""
+    sim, _, _ = scanner
+    phantom = Phantom(PhantomConfig(center_xy_m=(0.66, 0.0)), seed=7)
+    speckle = BeadConfig(render="speckle")
+    point = BeadConfig()
+    offsets = [np.array([0.0037 * k - 0.013, 0.0002 * k - 0.0008, 0.024 + 0.0003 * k])
+               for k in range(8)]
+    e_speckle = np.array([_bead_error_mm(sim, with_bead(phantom.tissue, speckle), speckle, o,
+                                         0.0) for o in offsets])
+    e_point = np.array([_bead_error_mm(sim, phantom.tissue, point, o, 0.0) for o in offsets])
+    rms = [float(np.sqrt(np.mean(e[:, 0] ** 2))) for e in (e_speckle, e_point)]
+    assert rms[0] > 0.3 and rms[1] < 0.1, rms
+
+
+def test_a_point_bead_fades_with_the_elevation_beam(scanner):
+    """A sweep across the point bead: brightest where the slice is centred on it, and the
+    half-maximum edges centre the slice on it within 0.15 mm."""
+    sim, tissue, bead = scanner
+    b = np.asarray(bead.position_m)
+    R = np.diag([1.0, -1.0, -1.0])
+    ys = np.linspace(-0.004, 0.004, 17)
+    heights = []
+    for y in ys:
+        T_B_U = tf.make(R, b - R @ np.array([0.005, 0.0007 - y, 0.025]))
+        image = sim.render(tissue, T_B_U, footprint_fn=_coupled, targets=[bead.sphere()],
+                           points=[bead.sphere()])
+        frame = UltrasoundFrame(image=image, spacing_mm=(0.2, 0.2), origin_px=(256.0, 0.0))
+        found = find_bead(frame, np.array([281.0, 125.0]), 30, 2.0)
+        heights.append(0.0 if isinstance(found, str) else found[1])
+    h = np.array(heights)
+    assert h.max() > 90 and h[0] == 0.0 and h[-1] == 0.0
+    assert h[8:11].min() > h[[4, 5, 13, 14]].max()  # brightest with the slice on the bead
+    centre = slice_centre(ys, h)
+    assert not isinstance(centre, str)
+    assert centre == pytest.approx(0.0007, abs=1.5e-4)
 
 
 def test_no_bead_in_a_frame_of_speckle_only(scanner):
     sim, tissue, bead = scanner
     b = np.asarray(bead.position_m) + [0.0, 0.01, 0.0]  # the slice 10 mm off the bead
     R = np.diag([1.0, -1.0, -1.0])
-    image = sim.render(tissue, tf.make(R, b - R @ [0.0, 0.0, 0.024]), targets=[bead.sphere()])
+    image = sim.render(tissue, tf.make(R, b - R @ [0.0, 0.0, 0.024]), footprint_fn=_coupled,
+                       targets=[bead.sphere()], points=[bead.sphere()])
     frame = UltrasoundFrame(image=image, spacing_mm=(0.2, 0.2), origin_px=(256.0, 0.0))
     assert isinstance(find_bead(frame, np.array([256.0, 125.0]), 60, 3.0), str)
 
