@@ -91,15 +91,15 @@ class BeadConfig(Config):
             or crossed wire); ``speckle``: a sphere of ``echogenicity`` painted into the
             tissue's speckle.
         amplitude: the point reflector's echo amplitude relative to the tissue's RMS
-            amplitude (15: 23.5 dB above the tissue's mean, just under white at the default
-            50 dB dynamic range and -25 dB tissue level).
+            amplitude (30: 29.5 dB above the tissue's mean; like a steel ball's, its peak
+            clips at white at the default 50 dB dynamic range and -25 dB tissue level).
         echogenicity: scatterer amplitude factor (soft tissue 1) of a ``speckle`` bead.
     """
 
     position_m: tuple[float, float, float] = (0.68, -0.16, 0.163)
     radius_m: float = Field(default=0.0012, gt=0.0002, le=0.01)
     render: Literal["point", "speckle"] = "point"
-    amplitude: float = Field(default=15.0, gt=0.0, le=1000.0)
+    amplitude: float = Field(default=30.0, gt=0.0, le=1000.0)
     echogenicity: float = Field(default=100.0, gt=1.0)
 
     def sphere(self) -> Sphere:

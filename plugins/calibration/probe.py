@@ -60,7 +60,8 @@ from autobiopsy.stages import Calibrator, Controller
 if TYPE_CHECKING:
     from autobiopsy.engine.rig import Rig
 
-__all__ = ["BeadView", "ProbeCalibrator", "find_bead", "slice_centre", "solve_point_target"]
+__all__ = ["BeadView", "ProbeCalibrator", "find_bead", "outlier_views", "slice_centre",
+           "solve_point_target"]
 
 
 @dataclass(frozen=True)
@@ -119,13 +120,17 @@ def find_bead(frame: UltrasoundFrame, near_px: FloatArray | None, window_px: int
 
 
 def slice_centre(ys: FloatArray, heights: FloatArray) -> float | str:
-    """Where the slice is centred on the bead (U y of the sweep, metres): the midpoint of
-    the two elevations at which the bead's height crosses half its maximum (linear
-    interpolation between frames), or why the sweep does not show it.
+    """Where the slice is centred on the bead (U y of the sweep, metres), or why the sweep
+    does not show it.
 
-    The bead is visible while some part of the slice's thickness passes through it; for a
-    slice profile symmetric about the image plane the two edges are symmetric about the
-    bead, whatever the profile's shape (the brightness within it is modulated by speckle)."""
+    First the midpoint of the two elevations at which the bead's height crosses half its
+    maximum (linear interpolation between frames): for a slice profile symmetric about the
+    image plane the two edges are symmetric about the bead, whatever the profile's shape.
+    Then, when at least two frames on each side of it lie on the profile's flanks (between
+    40 % and 97 % of the maximum: neither in the noise nor clipped at white), the vertex of a
+    parabola fitted to them: a point reflector's height in the log-compressed image is the
+    log of the Gaussian elevation beam, a parabola in the elevation, and the fit uses every
+    flank frame instead of the four around the two edges (less noise)."""
     h = np.asarray(heights, dtype=float)
     y = np.asarray(ys, dtype=float)
     if h.max() <= 0:
@@ -140,7 +145,43 @@ def slice_centre(ys: FloatArray, heights: FloatArray) -> float | str:
         t = (half - h[a]) / (h[b] - h[a]) if h[b] != h[a] else 0.5
         return float(y[a] + t * (y[b] - y[a]))
 
-    return 0.5 * (cross(i - 1, i) + cross(j + 1, j))
+    mid = 0.5 * (cross(i - 1, i) + cross(j + 1, j))
+    flank = (h >= 0.4 * h.max()) & (h < 0.97 * h.max())
+    if np.sum(flank & (y < mid)) >= 2 and np.sum(flank & (y > mid)) >= 2:
+        c2, c1, _ = np.polyfit(y[flank] - mid, h[flank], 2)
+        half_width = 0.5 * (cross(j + 1, j) - cross(i - 1, i))
+        if c2 < 0 and abs(c1 / (2 * c2)) < 0.5 * half_width:
+            return float(mid - c1 / (2 * c2))
+    return mid
+
+
+REFINE_PX = 10
+"""Half-size (pixels) of the second search of a sweep's frames, around the bead's median
+pixel over the frames that see it clearly (see :func:`_refine`)."""
+
+
+def _refine(frames: list[tuple[FloatArray, FloatArray, float]], images: list[UltrasoundFrame],
+            min_contrast: float) -> list[tuple[FloatArray, FloatArray, float]]:
+    """A sweep's ``(T_B_E, pixel, height)`` per frame, searched again within
+    :data:`REFINE_PX` of the median pixel of the frames whose bead is at least half the
+    sweep's brightest: the probe moves along its elevation axis only, so the bead stays at
+    one pixel, and a frame in which the first, wide search found something else (a brighter
+    speckle or clutter blob while the slice is off the bead) then gets the bead's own,
+    smaller height (or 0) instead of that blob's position and height."""
+    heights = np.array([h for _, _, h in frames])
+    if heights.max() <= 0:
+        return frames
+    strong = heights >= 0.5 * heights.max()
+    anchor = np.median(np.array([px for (_, px, _), ok in zip(frames, strong, strict=True)
+                                 if ok]), axis=0)
+    out = []
+    for (T_B_E, _, _), frame in zip(frames, images, strict=True):
+        found = find_bead(frame, anchor, REFINE_PX, min_contrast)
+        if isinstance(found, str) or np.max(np.abs(found[0] - anchor)) > REFINE_PX:
+            out.append((T_B_E, anchor, 0.0))
+        else:
+            out.append((T_B_E, found[0], found[1]))
+    return out
 
 
 def _lifted(views: list[BeadView], T_E_U: FloatArray) -> FloatArray:
@@ -168,6 +209,26 @@ def solve_point_target(views: list[BeadView], T_E_U0: FloatArray
                         x_scale=np.r_[np.full(3, 0.01), np.full(3 + p0.size, 0.001)])
     rms = float(np.sqrt(np.mean(np.sum(residual(sol.x).reshape(-1, 3) ** 2, axis=1))))
     return from_vec(sol.x[:6]), sol.x[6:].reshape(-1, 3), rms
+
+
+OUTLIER_FACTOR = 3.0
+OUTLIER_FLOOR_M = 0.0003
+
+
+def _view_residuals(views: list[BeadView], T_E_U: FloatArray, beads: FloatArray) -> FloatArray:
+    """Distance (m) of every view's lifted bead from its fitted bead position."""
+    index = np.searchsorted(sorted({v.bead for v in views}), [v.bead for v in views])
+    return np.asarray(np.linalg.norm(_lifted(views, T_E_U) - beads[index], axis=1))
+
+
+def outlier_views(views: list[BeadView], T_E_U: FloatArray, beads: FloatArray) -> list[int]:
+    """Indices of the views whose lifted bead lies more than :data:`OUTLIER_FACTOR` times
+    the median view's distance (and more than :data:`OUTLIER_FLOOR_M`) from its fitted
+    position: a view whose sweep went wrong (on the simulated rig, one view in 16 came out
+    2 mm off and pulled ``T_E^U`` by 0.5 mm / 0.2 deg) is left out and the fit repeated."""
+    r = _view_residuals(views, T_E_U, beads)
+    limit = max(OUTLIER_FACTOR * float(np.median(r)), OUTLIER_FLOOR_M)
+    return [int(k) for k in np.flatnonzero(r > limit)]
 
 
 def _spread(views: list[BeadView], T_E_U: FloatArray) -> float:
@@ -235,6 +296,7 @@ class ProbeCalibrator(Calibrator):
         n = cfg.sweep_steps
         shifts = np.linspace(-cfg.sweep_m, cfg.sweep_m, n)
         frames: list[tuple[FloatArray, FloatArray, float]] = []  # (T_B_E, pixel, height)
+        images: list[UltrasoundFrame] = []
         for j, s in enumerate(shifts):
             target = T_B_U @ tf.translation([0.0, float(s), 0.0])
             why = move_probe(controller, arm, target, True, log, f"view {k} shift {j}")
@@ -244,6 +306,7 @@ class ProbeCalibrator(Calibrator):
                 controller.hold(arm, cfg.dwell_s)
             T_B_E = np.asarray(arm.state().flange_pose.matrix, dtype=float)
             frame = ultrasound.frame()
+            images.append(frame)
             T_U_bead = tf.inverse(T_B_E @ tool_T_E_U)
             expected = probe_to_pixels(tf.apply(T_U_bead, self._bead[None, :]),
                                        frame.spacing_mm, frame.origin_px)[0]
@@ -252,6 +315,7 @@ class ProbeCalibrator(Calibrator):
                 frames.append((T_B_E, expected, 0.0))
             else:
                 frames.append((T_B_E, found[0], found[1]))
+        frames = _refine(frames, images, cfg.min_contrast)
         heights = np.array([h for _, _, h in frames])
         # every frame's elevation, in the U of the sweep's middle frame (nominal tool)
         T_ref = frames[n // 2][0] @ tool_T_E_U
@@ -270,12 +334,15 @@ class ProbeCalibrator(Calibrator):
         spacing, origin = self._frame_geometry
         # the bead's in-plane position: the mean over the frames that see it (the probe moved
         # along U y only), each frame's pixel lifted and expressed in the middle frame's U
-        qs = []
-        for (T_B_E, pixel, _), ok in zip(frames, seen, strict=True):
+        # weighted by the bead's height (the frames nearest the slice centre are the least
+        # disturbed by the speckle around the bead)
+        qs, ws = [], []
+        for (T_B_E, pixel, h), ok in zip(frames, seen, strict=True):
             if ok:
                 q_j = pixels_to_probe(pixel[None, :], spacing, origin)
                 qs.append(tf.apply(tf.inverse(T_ref) @ T_B_E @ tool_T_E_U, q_j)[0])
-        q = np.mean(qs, axis=0)
+                ws.append(h)
+        q = np.average(qs, axis=0, weights=ws)
         q[1] = centre
         log.info("probe view %d: bead at (%.1f, %.2f, %.1f) mm in U (%d frames)", k,
                  *(q * 1e3), len(qs))
@@ -309,6 +376,16 @@ class ProbeCalibrator(Calibrator):
         need_views("probe", len(views), cfg.min_views, reasons)
         T_E_U_nom = np.asarray(nominal_tool(arm).T_E_U.matrix, dtype=float)
         T_E_U, bead, rms = solve_point_target(views, T_E_U_nom)
+        outliers = outlier_views(views, T_E_U, bead)
+        if outliers:
+            for k in outliers:
+                why = (f"view {k}: an outlier ({_view_residuals(views, T_E_U, bead)[k] * 1e3:.2f}"
+                       f" mm from its bead after the fit)")
+                log.warning("probe calibration: %s", why)
+                reasons.append(why)
+            views = [v for k, v in enumerate(views) if k not in outliers]
+            need_views("probe", len(views), cfg.min_views, reasons)
+            T_E_U, bead, rms = solve_point_target(views, T_E_U_nom)
         return CalibrationResult(
             kind="probe", method="probe", T_E_U=T_E_U,
             residual_before={"bead_rms_mm": _spread(views, T_E_U_nom) * 1e3},
