@@ -143,8 +143,8 @@ class SimWorld(World):
         #: small structures the scanner must sample finely (the calibration beads)
         self.calibration_spheres: list[Sphere] = []
         for bead in cfg.calibration.beads:  # the probe calibration's point targets
-            self.phantom.tissue = with_bead(self.phantom.tissue,  # type: ignore[method-assign]
-                                            bead)
+            self.phantom.tissue = with_bead(  # type: ignore[method-assign,assignment]
+                self.phantom.tissue, bead)
             self.calibration_spheres.append(bead.sphere())
         self.contact = TissueContact(self.phantom, probe=self.tool.probe, config=cfg.contact,
                                      errors=self.errors, rng=self.rng("contact/force_noise"))
