@@ -9,7 +9,8 @@ world:
   params:
     calibration:
       board: {}             # hardware/sim/calibration_targets.py: BoardConfig defaults
-      beads:                # two beads in soft tissue, away from the liver, 25 and 60 mm deep
+      beads:                # two beads in soft tissue, away from the liver, 25 and 60 mm deep;
+                            # drawn as point reflectors (render: point, the default)
         - {position_m: [0.68, -0.16, 0.163]}
         - {position_m: [0.68, -0.13, 0.129]}
     errors:                 # the default error model (calibration errors, speckle, noise,
