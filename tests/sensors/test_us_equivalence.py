@@ -17,7 +17,7 @@ import pytest
 
 from autobiopsy import transforms as tf
 from autobiopsy.context import BuildContext
-from autobiopsy.hardware.sim.error_model import UltrasoundNoise
+from autobiopsy.hardware.sim.error_model import ErrorModel, UltrasoundNoise
 from autobiopsy.hardware.sim.phantom import Phantom
 from autobiopsy.hardware.sim.ultrasound import SimUltrasound, SimUltrasoundConfig
 from autobiopsy.hardware.sim.ultrasound_model import BModeSettings, BModeSimulator
@@ -115,7 +115,12 @@ def test_render_matches_reference(phantom: Phantom, block: tuple[int, int]) -> N
 
 
 def test_device_frame_matches_direct_render() -> None:
-    world = make_world(errors="default", flat_targets=False)
+    # The default error model without the frames' latency: a frame stamped now shows the
+    # probe where it was ``latency_s`` ago (tests/sim covers that), and this compares the
+    # device's frame with a render of the world as it stands.
+    errors = ErrorModel().model_copy(
+        update={"ultrasound": UltrasoundNoise().model_copy(update={"latency_s": 0.0})})
+    world = make_world(errors=errors, flat_targets=False)
     try:
         ph = world.phantom
         us = SimUltrasound(SimUltrasoundConfig(), BuildContext(world=world, slot="ultrasound"))
