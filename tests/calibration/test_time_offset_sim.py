@@ -24,7 +24,7 @@ def test_recovers_the_injected_latency_on_the_simulated_rig(latency_s: float) ->
     registry = default_registry()
     profile = load_profile("profiles/sim-calibration.yaml", registry, overrides=[
         f"world.params.errors={{ultrasound: {{latency_s: {latency_s}}}}}",
-        f"world.params.calibration.bead.position_m={list(config.target_m)}",
+        f"world.params.calibration.beads=[{{position_m: {list(config.target_m)}}}]",
         "stages.controller={plugin: position}"])
     rig = build_rig(profile, registry)
     try:
