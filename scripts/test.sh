@@ -19,4 +19,6 @@ echo "== ruff" >&2
 echo "== mypy" >&2
 bash "$ROOT/scripts/typecheck.sh"
 echo "== pytest" >&2
-exec "$ROOT/.venv/bin/python" -m pytest "$@"
+# On every core (pytest-xdist; the suite is CPU-bound, ~12 min serial on 2 cores); a later
+# -n N among the arguments wins (`bash scripts/test.sh -n 0` runs it in one process).
+exec "$ROOT/.venv/bin/python" -m pytest -n auto "$@"

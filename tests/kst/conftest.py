@@ -13,7 +13,8 @@ from autobiopsy.hardware.kst.client import KstClient
 from autobiopsy.hardware.kst.emulator import KstEmulator
 
 # Short read timeouts keep the silence tests quick; they assert only which error is raised.
-TIMEOUT_S = 0.25
+# 0.75 s: 0.25 s was missed on a loaded 2-core machine running the suite on two workers.
+TIMEOUT_S = 0.75
 
 
 @pytest.fixture

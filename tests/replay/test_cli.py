@@ -37,6 +37,7 @@ def test_a_missing_recording_is_one_line_naming_it(registry, write_profile, tmp_
     res = CliRunner().invoke(main, ["run", str(write_profile(data)), "--out",
                                     str(tmp_path / "run")])
     assert res.exit_code == 1
-    assert f"RecordingError: {tmp_path / 'nowhere'}: no such run folder" in \
-        " ".join(res.output.split())
+    # the console wraps long lines (where depends on the path's length): compare the words
+    flat = "".join(res.output.split())
+    assert "".join(f"RecordingError: {tmp_path / 'nowhere'}: no such run folder".split()) in flat
     assert "Traceback" not in res.output
