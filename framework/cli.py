@@ -20,6 +20,7 @@ from rich.table import Table
 
 from autobiopsy import __version__
 from autobiopsy.errors import AutobiopsyError, ConfigError
+from autobiopsy.reporting.text import brief_summary
 
 out = Console()
 err = Console(stderr=True)
@@ -40,21 +41,6 @@ def _fail_input(exc: AutobiopsyError) -> None:
         err.print(f"[red]error[/red]: {escape(p)}", highlight=False, markup=True,
                   soft_wrap=True)
     sys.exit(2)
-
-
-def _brief(summary: dict[str, object]) -> str:
-    """A one-line rendering of a step summary, floats to 3 significant digits."""
-    def fmt(v: object) -> str:
-        if isinstance(v, float):
-            return f"{v:.3g}"
-        if isinstance(v, dict):
-            return "{" + ", ".join(f"{k}: {fmt(x)}" for k, x in v.items()) + "}"
-        if isinstance(v, list):
-            return "[" + ", ".join(fmt(x) for x in v) + "]"
-        return str(v)
-
-    text = ", ".join(f"{k}={fmt(v)}" for k, v in summary.items() if k != "components")
-    return text if len(text) <= 120 else text[:117] + "..."
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -147,7 +133,7 @@ def run(profile: str, out_dir: str | None, force: bool, seed: int | None,
     for col in ("step", "status", "wall s", "robot s", "summary"):
         table.add_column(col)
     for rec in report.steps:
-        summary = rec.error if rec.error else _brief(rec.summary)
+        summary = rec.error if rec.error else brief_summary(rec.summary)
         table.add_row(rec.step, rec.status, f"{rec.wall_s:.2f}",
                       "" if rec.device_s is None else f"{rec.device_s:.2f}", escape(summary))
     out.print(table)
@@ -329,7 +315,8 @@ def devices(profile: str, as_json: bool, sets: tuple[str, ...]) -> None:
             table.add_column(col, overflow="fold")
         for r in reports:
             what = ", ".join(f"{k}={v}" for k, v in r.describe.items() if v)
-            got = r.error or _brief({k: v for k, v in r.sample.items() if k != "flange_R"})
+            got = r.error or brief_summary(
+                {k: v for k, v in r.sample.items() if k != "flange_R"})
             table.add_row(r.slot, r.plugin, "ok" if r.ok else "[red]FAILED[/red]",
                           escape(what), escape(got))
         out.print(table)

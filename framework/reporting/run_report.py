@@ -24,6 +24,7 @@ import numpy as np
 from autobiopsy.errors import ConfigError
 from autobiopsy.reporting import run_data
 from autobiopsy.reporting.page import Page
+from autobiopsy.reporting.text import brief_summary
 
 log = logging.getLogger(__name__)
 
@@ -45,20 +46,6 @@ def _read_json_lines(path: Path) -> list[dict[str, Any]]:
 
 def _mm(v: float | None) -> float | None:
     return None if v is None else v * 1e3
-
-
-def _brief(summary: Mapping[str, Any]) -> str:
-    def fmt(v: Any) -> str:
-        if isinstance(v, float):
-            return f"{v:.3g}"
-        if isinstance(v, dict):
-            return "{" + ", ".join(f"{k}: {fmt(x)}" for k, x in v.items()) + "}"
-        if isinstance(v, list):
-            return "[" + ", ".join(fmt(x) for x in v) + "]"
-        return str(v)
-
-    text = ", ".join(f"{k}={fmt(v)}" for k, v in summary.items() if k != "components")
-    return text if len(text) <= 160 else text[:157] + "..."
 
 
 def _profile(run_dir: Path) -> dict[str, Any]:
@@ -120,7 +107,8 @@ def _steps(page: Page, rep: Mapping[str, Any]) -> None:
     s = page.section("Steps")
     s.table(["step", "status", "wall s", "robot s", "summary"],
             [[r.get("step"), r.get("status"), r.get("wall_s"), r.get("device_s"),
-              r.get("error") or _brief(r.get("summary") or {})] for r in rep.get("steps", [])])
+              r.get("error") or brief_summary(r.get("summary") or {}, limit=160)]
+             for r in rep.get("steps", [])])
 
 
 def _centroids(rep: Mapping[str, Any]) -> dict[int, np.ndarray]:

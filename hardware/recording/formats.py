@@ -44,6 +44,7 @@ import numpy as np
 
 from autobiopsy.devices import ArmState
 from autobiopsy.errors import ProtocolError
+from autobiopsy.hardware.igtl.geometry import image_to_probe_mm
 from autobiopsy.model import Pose, UltrasoundFrame
 
 __all__ = [
@@ -278,18 +279,6 @@ def interpolate_pose(times: Sequence[float], matrices: Sequence[np.ndarray],
 
 
 # --- ultrasound sequence --------------------------------------------------------------------
-def image_to_probe_mm(spacing_mm: Sequence[float], origin_px: Sequence[float]) -> np.ndarray:
-    """``T_U^F`` in millimetres as a 4×4 IJK-to-probe matrix: pixel (i, j) lies at lateral
-    ``(i − ox)·Sx`` (x_U) and depth ``(j − oy)·Sy`` (z_U); k runs along ``−y_U`` with 1 mm
-    spacing, so IJK is right-handed."""
-    sx, sy = float(spacing_mm[0]), float(spacing_mm[1])
-    ox, oy = float(origin_px[0]), float(origin_px[1])
-    m = np.zeros((4, 4))
-    m[0, 0], m[2, 1], m[1, 2], m[3, 3] = sx, sy, -1.0, 1.0
-    m[0, 3], m[2, 3] = -ox * sx, -oy * sy
-    return m
-
-
 def frame_meta(frame: UltrasoundFrame, probe_mm: np.ndarray | None) -> dict[str, Any]:
     """The per-frame record of ``ultrasound.frames.jsonl``: ``index``, ``timestamp``,
     ``host_time_s``, ``in_contact``, ``spacing_mm``, ``origin_px``, ``shape`` (H, W) and
