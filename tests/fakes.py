@@ -393,3 +393,25 @@ def full_profile_data(**overrides: dict[str, Any]) -> dict[str, Any]:
                                         "detector", "clusterer", "needle_planner", "evaluator")},
         "workflow": {"volume_voxel_mm": 0},
     }
+
+
+class Seen:
+    """An observer that records what the engine handed the observers: the frames as stamped,
+    the lesions found and the steps started, in order."""
+
+    def __init__(self) -> None:
+        self.frames: list[Any] = []
+        self.lesions: list[Any] = []
+        self.steps: list[str] = []
+
+    @hookimpl
+    def autobiopsy_frame_acquired(self, frame: Any) -> None:
+        self.frames.append(frame)
+
+    @hookimpl
+    def autobiopsy_lesion_found(self, lesion: Any) -> None:
+        self.lesions.append(lesion)
+
+    @hookimpl
+    def autobiopsy_step_started(self, step: str) -> None:
+        self.steps.append(step)

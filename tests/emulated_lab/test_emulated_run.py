@@ -24,11 +24,10 @@ import pytest
 import yaml
 
 import autobiopsy
-from autobiopsy import hookimpl
 from autobiopsy.components import Registry
 from autobiopsy.hardware.igtl.geometry import image_to_probe_mm
 from autobiopsy.hardware.igtl.live_view import open_live_view
-from autobiopsy.model import UltrasoundFrame
+from tests import fakes
 
 ROOT = Path(__file__).resolve().parents[2]
 LESIONS = 2
@@ -53,22 +52,6 @@ def _profile(tmp: Path, name: str, overrides: dict) -> Path:
     path = tmp / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
-
-
-class Seen:
-    """What the engine handed the observers (the frames as stamped, the lesions found)."""
-
-    def __init__(self) -> None:
-        self.frames: list[UltrasoundFrame] = []
-        self.lesions: list[Any] = []
-
-    @hookimpl
-    def autobiopsy_frame_acquired(self, frame):
-        self.frames.append(frame)
-
-    @hookimpl
-    def autobiopsy_lesion_found(self, lesion):
-        self.lesions.append(lesion)
 
 
 class Listener:
@@ -110,7 +93,7 @@ def emulated(tmp_path_factory):
     """The short emulated run, with the live view on a free port and a pyigtl client on it:
     (report, frames and lesions the observers saw, messages the client received)."""
     tmp = tmp_path_factory.mktemp("emulated")
-    view, seen = open_live_view("127.0.0.1:0"), Seen()
+    view, seen = open_live_view("127.0.0.1:0"), fakes.Seen()
     registry = Registry(plugins=[view, seen])
     listener = Listener(view.server.port)
     try:

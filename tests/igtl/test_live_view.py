@@ -29,27 +29,6 @@ from autobiopsy.profiles import load_profile
 from tests import fakes
 
 
-class Seen:
-    """Records what the engine handed the observers."""
-
-    def __init__(self) -> None:
-        self.frames: list[UltrasoundFrame] = []
-        self.lesions: list = []
-        self.steps: list[str] = []
-
-    @hookimpl
-    def autobiopsy_frame_acquired(self, frame):
-        self.frames.append(frame)
-
-    @hookimpl
-    def autobiopsy_lesion_found(self, lesion):
-        self.lesions.append(lesion)
-
-    @hookimpl
-    def autobiopsy_step_started(self, step):
-        self.steps.append(step)
-
-
 def wait_for(client: pyigtl.OpenIGTLinkClient, devices: set[str], last_step: str,
              timeout_s: float = 10.0) -> dict:
     deadline = time.monotonic() + timeout_s
@@ -84,7 +63,7 @@ def test_binds_loopback_by_default():
 
 def test_pyigtl_client_during_a_run_receives_frames_lesions_and_step(write_profile, tmp_path):
     server = LatestMessageServer(port=0).start()
-    view, seen = LiveView(server), Seen()
+    view, seen = LiveView(server), fakes.Seen()
     registry = Registry(plugins=[fakes, view, seen])
     client = pyigtl.OpenIGTLinkClient("127.0.0.1", server.port)
     try:
