@@ -20,7 +20,6 @@ Run:  nice .venv/bin/python benchmarks/dynamixel.py [--calls 2000] [--json out.j
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import pty
@@ -31,7 +30,6 @@ import tty
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import serial
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler
 
@@ -39,6 +37,9 @@ from autobiopsy.context import BuildContext
 from autobiopsy.hardware.dynamixel.control_table import Reg
 from autobiopsy.hardware.dynamixel.emulator import DxlBusEmulator, ServoSpec
 from autobiopsy.hardware.dynamixel.needle_guide import DxlNeedleConfig, DxlNeedleDriver
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import finish, stats_ms
 
 IDS = (1, 2)
 #: Extra wait for a reply beyond the SDK's bound, ms: the emulator thread shares the GIL with
@@ -51,12 +52,6 @@ class _Port(PortHandler):  # type: ignore[misc]
     def setPacketTimeout(self, packet_length: int) -> None:
         super().setPacketTimeout(packet_length)
         self.packet_timeout += REPLY_MARGIN_MS
-
-
-def _stats_ms(samples: list[float]) -> dict[str, float]:
-    a = np.asarray(samples) * 1000.0
-    return {"median_ms": round(float(np.median(a)), 4),
-            "p95_ms": round(float(np.percentile(a, 95)), 4), "n": len(samples)}
 
 
 def raw_exchange(calls: int) -> list[float]:
@@ -123,7 +118,7 @@ def sdk_calls(calls: int, failures: list[str]) -> dict[str, Any]:
                     break
             ph.ping(port, IDS[0])
             bus = (emu.now - bus0 - ping_bus) / max(len(times), 1)
-            out[name] = {**_stats_ms(times), "bus_ms": round(bus * 1e3, 3)}
+            out[name] = {**stats_ms(times), "bus_ms": round(bus * 1e3, 3)}
         port.closePort()
     return out
 
@@ -140,7 +135,7 @@ def driver_poll(calls: int) -> dict[str, Any]:
                 t = time.perf_counter()
                 drv.state()
                 times.append(time.perf_counter() - t)
-            return {**_stats_ms(times),
+            return {**stats_ms(times),
                     "bus_ms": round((emu.now - bus0) / max(len(times), 1) * 1e3, 3)}
 
 
@@ -154,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     failures: list[str] = []
     cases: dict[str, Any] = {}
     try:
-        cases["raw"] = _stats_ms(raw_exchange(calls))
+        cases["raw"] = stats_ms(raw_exchange(calls))
         cases.update(sdk_calls(calls, failures))
         cases["driver_poll"] = driver_poll(calls)
     except Exception as exc:  # a failed measurement is a failed benchmark
@@ -169,11 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         bus = f"{c['bus_ms']:.3f}" if "bus_ms" in c else "-"
         print(f"{name:<14}{c['median_ms']:>11.3f}{c['p95_ms']:>9.3f}"
               f"{c.get('ratio_vs_raw', 1.0):>8.2f}{bus:>19}")
-    for f in failures:
-        print("FAIL", f, file=sys.stderr)
-    if args.json:
-        args.json.write_text(json.dumps(data, indent=2))
-    return 1 if failures else 0
+    return finish(data, failures, args.json)
 
 
 if __name__ == "__main__":

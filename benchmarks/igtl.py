@@ -26,7 +26,6 @@ Run:  nice .venv/bin/python benchmarks/igtl.py [--frames 300] [--json out.json] 
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import socket
 import sys
@@ -47,14 +46,11 @@ from autobiopsy.hardware.igtl.protocol import HEADER_SIZE, decode_message, parse
 from autobiopsy.hardware.igtl.source import PlusIgtlConfig, PlusIgtlUltrasound
 from autobiopsy.model import Pose, UltrasoundFrame
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import finish, stats_ms
+
 SHAPE = (512, 512)
 GOAL_MS = 1.0
-
-
-def _stats_ms(samples: list[float]) -> dict[str, float]:
-    a = np.asarray(samples) * 1000.0
-    return {"median_ms": round(float(np.median(a)), 4),
-            "p95_ms": round(float(np.percentile(a, 95)), 4), "n": len(samples)}
 
 
 def raw_baseline(message: bytes, n: int) -> dict[str, float]:
@@ -86,7 +82,7 @@ def raw_baseline(message: bytes, n: int) -> dict[str, float]:
     done.wait(10)
     for s in (client, conn, listener):
         s.close()
-    return _stats_ms([t - s for s, t in zip(sent, times, strict=True)])
+    return stats_ms([t - s for s, t in zip(sent, times, strict=True)])
 
 
 def stream(frames: int, rate_hz: float, failures: list[str]) -> dict[str, Any]:
@@ -112,7 +108,7 @@ def stream(frames: int, rate_hz: float, failures: list[str]) -> dict[str, Any]:
             stats = dict(us.stats)
     got = len(latency)
     return {"frames": got, "rate_hz": rate_hz, "fps": round(got / wall, 2) if wall else 0.0,
-            "latency": _stats_ms(latency) if latency else {}, "receive": _stats_ms(receive)
+            "latency": stats_ms(latency) if latency else {}, "receive": stats_ms(receive)
             if receive else {}, "reader": stats}
 
 
@@ -124,7 +120,7 @@ def decode_cost(message: bytes, n: int) -> dict[str, float]:
         header = parse_header(message[:HEADER_SIZE])
         decode_message(header, message[HEADER_SIZE:])
         times.append(time.perf_counter() - t)
-    out = _stats_ms(times)
+    out = stats_ms(times)
     out["max_fps"] = round(1000.0 / out["median_ms"], 1)
     return out
 
@@ -151,7 +147,7 @@ def live_view_cost(frames: int) -> dict[str, Any]:
             time.sleep(0.002)  # frames come at most at a few hundred Hz
         return out
 
-    rows: dict[str, Any] = {"baseline": _stats_ms(timed(Registry(autoload=False)))}
+    rows: dict[str, Any] = {"baseline": stats_ms(timed(Registry(autoload=False)))}
     for case in ("no_client", "reading_client", "stuck_client"):
         server = LatestMessageServer(port=0, client_buffer_bytes=4096).start()
         view = LiveView(server)
@@ -167,7 +163,7 @@ def live_view_cost(frames: int) -> dict[str, Any]:
         while case != "no_client" and server.client_count == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
         try:
-            rows[case] = _stats_ms(timed(reg))
+            rows[case] = stats_ms(timed(reg))
             rows[case]["sent_messages"] = server.sent_messages
         finally:
             if isinstance(peer, pyigtl.OpenIGTLinkClient):
@@ -222,11 +218,7 @@ def main(argv: list[str] | None = None) -> int:
         ratio = f" (x{row['ratio_vs_baseline']})" if "ratio_vs_baseline" in row else ""
         print(f"live view {case:<16} median {row['median_ms'] * 1000:.1f} us, p95 "
               f"{row['p95_ms'] * 1000:.1f} us per frame{ratio}")
-    for f in failures:
-        print(f"FAILED: {f}", file=sys.stderr)
-    if args.json:
-        args.json.write_text(json.dumps(data, indent=2, allow_nan=False), encoding="utf-8")
-    return 1 if failures else 0
+    return finish(data, failures, args.json)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,6 @@ Run:  nice .venv/bin/python benchmarks/kst.py [--calls 2000] [--periods 1000] [-
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import socket
 import sys
@@ -38,11 +37,8 @@ from autobiopsy.hardware.kst.arm import KstArm, KstArmConfig
 from autobiopsy.hardware.kst.client import KstClient
 from autobiopsy.hardware.kst.emulator import KstEmulator
 
-
-def _stats_ms(samples: list[float]) -> dict[str, float]:
-    a = np.asarray(samples) * 1000.0
-    return {"median_ms": round(float(np.median(a)), 4),
-            "p95_ms": round(float(np.percentile(a, 95)), 4), "n": len(samples)}
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import finish, stats_ms
 
 
 def raw_rtt(calls: int) -> list[float]:
@@ -137,8 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     calls, periods = (50, 40) if args.tiny else (args.calls, args.periods)
     failures: list[str] = []
-    raw = _stats_ms(raw_rtt(calls))
-    rtt = {name: _stats_ms(v) for name, v in client_rtt(calls).items()}
+    raw = stats_ms(raw_rtt(calls))
+    rtt = {name: stats_ms(v) for name, v in client_rtt(calls).items()}
     for r in rtt.values():
         r["ratio_vs_raw"] = round(r["median_ms"] / raw["median_ms"], 2)
     servo = {"direct": servo_loop(periods, impedance=False),
@@ -160,11 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"servo/{name:<22} period {s['achieved_period_median_ms']:.3f} ms "
               f"(nominal {s['nominal_period_ms']:.1f}), jitter sd {s['jitter_std_ms']:.3f} ms, "
               f"p95 {s['jitter_p95_ms']:.3f} ms, overruns {s['overruns']}/{s['periods']}")
-    for f in failures:
-        print("FAIL", f, file=sys.stderr)
-    if args.json:
-        args.json.write_text(json.dumps(data, indent=2))
-    return 1 if failures else 0
+    return finish(data, failures, args.json)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,6 @@ Run:  nice .venv/bin/python benchmarks/realsense.py [--frames 120] [--starts 40]
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import tempfile
@@ -38,6 +37,9 @@ from autobiopsy.context import BuildContext
 from autobiopsy.errors import DeviceDisconnected
 from autobiopsy.hardware.realsense.camera import RealSenseCamera, RealSenseConfig
 from autobiopsy.hardware.realsense.recording import RecordingWriter, StreamGeometry
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import finish
 
 SIZE = (480, 640)
 K_COLOR = np.array([[612.25, 0.0, 318.5], [0.0, 611.75, 241.25], [0.0, 0.0, 1.0]])
@@ -205,11 +207,7 @@ def main(argv: list[str] | None = None) -> int:
               "valid depth pixels")
     for way, c in extra.get("start_losses", {}).items():
         print(f"playback start {way:<13} frameset lost in {c['lost']} of {c['starts']}")
-    for f in failures:
-        print("FAIL", f, file=sys.stderr)
-    if args.json:
-        args.json.write_text(json.dumps(data, indent=2))
-    return 1 if failures else 0
+    return finish(data, failures, args.json)
 
 
 if __name__ == "__main__":
