@@ -102,18 +102,41 @@ class _Geometry:
     nbins: int  # K
 
 
-@lru_cache(maxsize=4096)
-def _geometry(reach: int, fx: float, fy: float, nbins: int, n_sectors: int) -> _Geometry:
-    """Bins of a (2·reach + 1)² patch whose centre pixel is offset by (fx, fy) from the circle
-    centre."""
+BASE_REACH = 96
+"""Half-side of the cached base grids (:func:`_base`), pixels: patches up to this reach are
+cut out of them, larger ones computed directly."""
+
+
+@lru_cache(maxsize=64)
+def _base(reach: int, fx: float, fy: float, n_sectors: int
+          ) -> tuple[NDArray[np.intp], NDArray[np.intp] | None]:
+    """Radial bin (unclamped) and angular sector of every pixel of a (2·reach + 1)² patch
+    whose centre pixel is offset by (fx, fy) from the circle centre (sectors: None for 1)."""
     offs = np.arange(-reach, reach + 1, dtype=np.float64)
     xs, ys = offs - fx, offs - fy
     dist = np.sqrt(ys[:, None] ** 2 + xs[None, :] ** 2)
-    bins = np.minimum((dist / BIN_PX).astype(np.intp), nbins)  # nbins = beyond reach
-    if n_sectors > 1:
-        angle = np.arctan2(ys[:, None], xs[None, :])  # (-pi, pi]
-        sector = ((angle + np.pi) * (n_sectors / (2.0 * np.pi))).astype(np.intp)
-        bins = bins + np.minimum(sector, n_sectors - 1) * (nbins + 1)
+    radial = (dist / BIN_PX).astype(np.intp)
+    radial.setflags(write=False)
+    if n_sectors == 1:
+        return radial, None
+    angle = np.arctan2(ys[:, None], xs[None, :])  # (-pi, pi]
+    sector = np.minimum(((angle + np.pi) * (n_sectors / (2.0 * np.pi))).astype(np.intp),
+                        n_sectors - 1)
+    sector.setflags(write=False)
+    return radial, sector
+
+
+@lru_cache(maxsize=4096)
+def _geometry(reach: int, fx: float, fy: float, nbins: int, n_sectors: int) -> _Geometry:
+    """Bins of a (2·reach + 1)² patch whose centre pixel is offset by (fx, fy) from the circle
+    centre: cut out of the base grid of its offset (:func:`_base`), so a new reach costs a
+    clamp and a histogram, not a distance and angle map."""
+    big = max(reach, BASE_REACH)
+    radial, sector = _base(big, fx, fy, n_sectors)
+    cut = slice(big - reach, big + reach + 1)
+    bins = np.minimum(radial[cut, cut], nbins)  # nbins = beyond reach
+    if sector is not None:
+        bins += sector[cut, cut] * (nbins + 1)
     size = n_sectors * (nbins + 1)
     totals = np.bincount(bins.ravel(), minlength=size).reshape(n_sectors, nbins + 1)
     bins.setflags(write=False)
