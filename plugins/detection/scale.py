@@ -45,6 +45,8 @@ class PixelScale:
         blur_sigma_px: Gaussian denoising σ before the Hough step.
         fine_sigma_px: light denoising σ (target pixels, final refinement).
         speckle_px: measured (or given) speckle size; NaN when not measured.
+        hough_factor: area-downsampling factor (≥ 1, not necessarily an integer) from the
+            working grid to the Hough step's image (from ``hough_spacing_mm``).
     """
 
     downsample: int
@@ -55,6 +57,7 @@ class PixelScale:
     blur_sigma_px: float
     fine_sigma_px: float
     speckle_px: float
+    hough_factor: float = 1.0
 
 
 def _half_width(profile: NDArray[np.float64]) -> float:
@@ -68,6 +71,20 @@ def _half_width(profile: NDArray[np.float64]) -> float:
         return 0.0
     a, b = float(profile[k - 1]), float(profile[k])
     return 2.0 * ((k - 1) + (a - 0.5) / (a - b))
+
+
+def _median_index(counts: NDArray[np.intp]) -> int:
+    """``int(np.median(i))`` over the indices i of a sample holding ``counts[i]`` copies of
+    each (the valid pixels' median row or column, from their projection)."""
+    c = np.cumsum(counts)
+    total = int(c[-1])
+
+    def value(k: int) -> int:  # the k-th (0-based) sorted index
+        return int(np.searchsorted(c, k, side="right"))
+
+    if total % 2:
+        return value(total // 2)
+    return int((value(total // 2 - 1) + value(total // 2)) / 2)
 
 
 def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_],
@@ -90,18 +107,18 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_],
     """
     h, w = image.shape
     n = int(min(patch_px, h, w))
-    ys, xs = np.nonzero(valid[::4, ::4])
-    if len(ys) == 0:
+    coarse = valid[::4, ::4]
+    rows = np.count_nonzero(coarse, axis=1)
+    if not rows.any():
         return None
-    cy, cx = int(np.median(ys)) * 4, int(np.median(xs)) * 4
+    cy = _median_index(rows) * 4
+    cx = _median_index(np.count_nonzero(coarse, axis=0)) * 4
     y0 = min(max(cy - n // 2, 0), h - n)
     x0 = min(max(cx - n // 2, 0), w - n)
     patch = image[y0:y0 + n, x0:x0 + n].astype(np.float32)
     ok = valid[y0:y0 + n, x0:x0 + n]
     if ok.mean() < MIN_VALID_SHARE:
         return None
-    # Zero padding to 2n: the linear (not circular) autocorrelation.
-    padded = np.zeros((2 * n, 2 * n), np.float32)
     # Remove the local mean (a box of half the patch): an organ edge or a lesion in the patch
     # would otherwise widen the autocorrelation far beyond the speckle.
     okf = ok.astype(np.float32)
@@ -110,14 +127,17 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_],
                         borderType=cv2.BORDER_REFLECT)
     den = cv2.boxFilter(okf, -1, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
     local = num / np.maximum(den, 1.0)
-    padded[:n, :n] = np.where(ok, patch - local, 0.0)
-    spec = cv2.dft(padded, flags=cv2.DFT_COMPLEX_OUTPUT)
-    power = cv2.mulSpectrums(spec, spec, 0, conjB=True)
-    ac = cv2.dft(power, flags=cv2.DFT_INVERSE | cv2.DFT_REAL_OUTPUT).astype(np.float64)
-    if ac[0, 0] < min_std_grey**2 * ok.sum():
+    z = np.where(ok, patch - local, 0.0).astype(np.float64)
+    # Only the autocorrelation's zero-lag row and column are used: the lateral (axial) one is
+    # the sum over rows (columns) of the 1-D autocorrelations, each by FFT with zero padding
+    # to 2n (linear, not circular) — the same numbers as the 2-D autocorrelation's axes.
+    lateral = np.fft.irfft(np.abs(np.fft.rfft(z, 2 * n, axis=1)) ** 2, 2 * n, axis=1)
+    axial = np.fft.irfft(np.abs(np.fft.rfft(z, 2 * n, axis=0)) ** 2, 2 * n, axis=0)
+    ac_x = lateral[:, : n // 2].sum(axis=0)
+    ac_y = axial[: n // 2, :].sum(axis=1)
+    if ac_x[0] < min_std_grey**2 * ok.sum():
         return None  # no texture: a noiseless image
-    ac /= ac[0, 0]
-    size = _half_width(ac[0, : n // 2]), _half_width(ac[: n // 2, 0])
+    size = _half_width(ac_x / ac_x[0]), _half_width(ac_y / ac_x[0])
     if max(size) >= n / 4 or size[0] * size[1] >= (n / 8) ** 2:
         return None  # wider than the local-mean removal lets speckle be: structure
     return size
