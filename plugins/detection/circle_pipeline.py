@@ -200,12 +200,18 @@ def pixel_scale(cfg: HoughConfig, image: NDArray[np.uint8], valid: NDArray[np.bo
     if hi_r <= lo_r:
         raise DetectionFailed(f"radius range {lo_r:.1f}–{hi_r:.1f} px is empty at "
                               f"{mm:g} mm/pixel")
+    if cfg.hough_factor is not None:
+        hf = float(cfg.hough_factor)
+    elif cfg.hough_spacing_mm is not None:
+        hf = float(min(max(cfg.hough_spacing_mm / (s * mm), 1.0), 4.0))
+    else:
+        hf = 1.0
     return PixelScale(downsample=s, min_radius_px=lo_r, max_radius_px=hi_r,
                       delta_px=length(cfg.delta_px, cfg.delta_mm),
                       min_dist_px=length(cfg.min_dist_px, cfg.min_dist_mm),
                       blur_sigma_px=blur,
                       fine_sigma_px=length(cfg.fine_sigma_px, cfg.fine_sigma_mm),
-                      speckle_px=speckle)
+                      speckle_px=speckle, hough_factor=hf)
 
 
 def prepare(image: NDArray[np.uint8], cfg: HoughConfig,
@@ -263,24 +269,28 @@ def hough_candidates(prep: Prepared, cfg: HoughConfig, n_sectors: int = 1) -> li
 def hough_circles(prep: Prepared, cfg: HoughConfig) -> list[tuple[float, float, float]]:
     """Step 4 without the profiles: Hough circles (x, y, r) in working pixels, strongest
     first, at most ``max_candidates``."""
-    f = cfg.hough_factor
-    s = prep.scale * f
     px = prep.lengths
     method = cv2.HOUGH_GRADIENT if cfg.method == "gradient" else cv2.HOUGH_GRADIENT_ALT
     h, w = prep.signal.shape
-    image = prep.signal if f == 1 else np.asarray(
-        cv2.resize(prep.signal, (w // f, h // f), interpolation=cv2.INTER_AREA), np.uint8)
+    hw, hh = max(round(w / px.hough_factor), 16), max(round(h / px.hough_factor), 16)
+    image = prep.signal if (hw, hh) == (w, h) else np.asarray(
+        cv2.resize(prep.signal, (hw, hh), interpolation=cv2.INTER_AREA), np.uint8)
+    fx, fy = w / hw, h / hh
+    f = float(np.sqrt(fx * fy))  # working pixels per Hough pixel
+    s = prep.scale * f
+    # param1 and param2 are given for the working grid (see HoughConfig).
+    param1 = cfg.param1 * f
+    param2 = cfg.param2 if method != cv2.HOUGH_GRADIENT else cfg.param2 / f
     circles = cv2.HoughCircles(
         image, method, dp=cfg.dp, minDist=max(px.min_dist_px / s, 1.0),
-        param1=cfg.param1, param2=(cfg.param2 if method != cv2.HOUGH_GRADIENT else
-                                   vote_threshold(image, cfg.param1, cfg.param2,
-                                                  cfg.max_edge_fraction)),
+        param1=param1, param2=(param2 if method != cv2.HOUGH_GRADIENT else
+                               vote_threshold(image, param1, param2,
+                                              cfg.max_edge_fraction)),
         minRadius=int(np.floor(px.min_radius_px / s)),
         maxRadius=int(np.ceil(px.max_radius_px / s)))
     if circles is None:
         return []
-    off = (f - 1) / 2.0
-    return [(float(x) * f + off, float(y) * f + off, float(r) * f)
+    return [((float(x) + 0.5) * fx - 0.5, (float(y) + 0.5) * fy - 0.5, float(r) * f)
             for x, y, r in circles[0, : cfg.max_candidates, :3]]
 
 

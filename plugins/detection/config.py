@@ -42,8 +42,17 @@ class HoughConfig(Config):
             than this share of the Hough image's pixels are Canny edges at ``param1`` (frames
             full of texture or circle-like structures), ``param2`` is scaled up by the excess
             ratio (1: never).
-        hough_factor: extra area-downsampling of the denoised signal for the Hough step
-            alone (the profiles and refinement stay at the working resolution).
+        hough_spacing_mm: pixel size of the Hough step's image, mm: the denoised working
+            image is area-downsampled by ``round(hough_spacing_mm / working pixel)`` (1 to 4)
+            for the Hough step alone (the profiles, the CIR test and the refinements stay on
+            the working grid). The Hough step's work grows with its edge pixels and its radius
+            range in pixels, so a coarser grid bounds it; its pixel must stay well below the
+            smallest radius searched (0.8 mm against 2 mm: 2.5 pixels). None: the working grid.
+            ``param1`` and ``param2`` are given for the working grid and scaled to the Hough
+            grid (a gradient per pixel grows with the pixel size, a circle's edge pixels and
+            votes shrink with it); ``max_edge_fraction`` is a share of the Hough image.
+        hough_factor: the Hough step's downsampling factor itself (None: from
+            ``hough_spacing_mm``).
         delta_mm: ring step δ, mm: the CIR rings and the surround ring ``[r + δ, r + 2δ)``
             used for the score and the adaptive I0 (``delta_px``: frame pixels, overrides).
         dynamic_range_db: dB spanned by grey levels 0–255 (log compression), to express
@@ -84,7 +93,8 @@ class HoughConfig(Config):
     max_radius_px: float | None = Field(default=None, gt=0.0)
     max_candidates: int = Field(default=12, ge=1)
     max_edge_fraction: float = Field(default=0.03, gt=0.0, le=1.0)
-    hough_factor: int = Field(default=1, ge=1, le=4)
+    hough_spacing_mm: float | None = Field(default=None, gt=0.0, le=4.0)
+    hough_factor: int | None = Field(default=None, ge=1, le=4)
     delta_mm: float = Field(default=1.6, gt=0.0, le=20.0)
     delta_px: float | None = Field(default=None, gt=0.0)
     dynamic_range_db: float = Field(default=50.0, gt=0.0)
