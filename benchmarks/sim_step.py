@@ -2,7 +2,8 @@
 
 The probe is pressed 3 mm into the phantom's skin (default world, default error model, IK
 from pinocchio) and held there; then each case runs ``--steps`` control steps, timing every
-call on its own (``time.perf_counter_ns``); the commands are computed outside the timed part:
+call on its own in CPU time (``time.thread_time_ns``: the machine is shared, wall time counts the
+other processes too); the commands are computed outside the timed part:
 
 - ``position/track``: ``SimArm.servo_joint_positions`` along a slow joint-space wobble about the
   pressed pose (a new target every step, as when following a trajectory), in contact;
@@ -68,7 +69,7 @@ def _time(step: Callable[[int], Any], commands: Callable[[int], Any] | None,
           n: int) -> list[float]:
     """µs of each of ``n`` calls ``step(k)``; ``commands(k)`` runs first, untimed."""
     out = []
-    clock = time.perf_counter_ns
+    clock = time.thread_time_ns
     for k in range(n):
         if commands is not None:
             commands(k)

@@ -71,11 +71,51 @@ class _Sample:
     tip: FloatArray
 
     def record(self) -> ArmState:
-        """The validated :class:`ArmState` (the port's answer), built from this sample."""
+        """The :class:`ArmState` (the port's answer) built from this sample, without pydantic's
+        validation when the sample is finite (see :meth:`_trusted`; ``Record.trusted``): the
+        same record, field for field, as the validating constructor, which it falls back on
+        otherwise."""
+        if self._trusted():
+            for a in (self.q, self.dq, self.tau, self.T_B_E, self.wrench):
+                a.setflags(write=False)
+            return ArmState.trusted({
+                "time_s": self.time_s, "q": self.q, "dq": self.dq, "tau": self.tau,
+                "flange_pose": Pose.trusted({"matrix": self.T_B_E, "parent": "B", "child": "E"}),
+                "wrench": self.wrench, "in_contact": self.in_contact,
+                "wrench_measured_in": None, "host_time_s": None, "source_time_s": None})
+        return self.validated()
+
+    def validated(self) -> ArmState:
+        """The :class:`ArmState` through pydantic's validation (raises on a bad sample)."""
         return ArmState(time_s=self.time_s, q=self.q, dq=self.dq, tau=self.tau,
                         flange_pose=Pose(matrix=self.T_B_E, parent="B", child="E"),
                         wrench=self.wrench, in_contact=self.in_contact,
                         wrench_measured_in=None, host_time_s=None, source_time_s=None)
+
+    def _trusted(self) -> bool:
+        """Whether the validation would pass on this sample and may be skipped (~10 µs of a
+        ~400 µs control period). What it checks holds by construction except
+        finiteness, which is checked here:
+
+        - dtypes and shapes: ``q``, ``dq``, ``tau`` (7,), ``wrench`` (6,) and ``T_B_E`` (4, 4)
+          are float64 arrays built by :meth:`SimArm._sample` (asserted below, cheaply);
+        - the arrays are this sample's own (fresh copies of the world's caches, or new
+          arrays), so making them read-only in place gives what ``ArraySpec`` gives, a
+          read-only array no one else writes;
+        - ``T_B_E``'s rotation is PyBullet's ``getMatrixFromQuaternion``, which scales by
+          ``2/|q|²`` and so is a proper rotation for any quaternion (to rounding, ~1e-16,
+          far inside ``Pose``'s 1e-6), with the last row written as ``0, 0, 0, 1``;
+        - finiteness: a sum of floats is finite only if every term is (a NaN or an infinity
+          propagates); a finite sum can only overflow to infinity for values near 1e308, and
+          then the validating path decides, as before.
+        """
+        q, dq, tau, T, w = self.q, self.dq, self.tau, self.T_B_E, self.wrench
+        if not (q.shape == dq.shape == tau.shape == (7,) and w.shape == (6,)
+                and T.shape == (4, 4) and q.dtype == dq.dtype == tau.dtype == w.dtype
+                == T.dtype == np.float64):
+            return False
+        return math.isfinite(self.time_s + sum(q.tolist()) + sum(dq.tolist())
+                             + sum(tau.tolist()) + sum(w.tolist()) + sum(T.ravel().tolist()))
 
 
 @dataclass(frozen=True)
@@ -243,7 +283,7 @@ class SimArm(Arm):
     def state(self) -> ArmState:
         """Joints, flange pose, measured probe wrench and contact flag at the current time."""
         self._require_connected()
-        return self._sample().record()
+        return self._sample().validated()
 
     def _sample(self) -> _Sample:
         """The state at the current time, with the probe tip (nominal tool) in B."""

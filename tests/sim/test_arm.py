@@ -6,11 +6,12 @@ import re
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from autobiopsy import transforms as tf
 from autobiopsy.components import Registry
 from autobiopsy.context import BuildContext
-from autobiopsy.devices import Capability
+from autobiopsy.devices import ArmState, Capability
 from autobiopsy.errors import (
     ConfigError,
     DeviceDisconnected,
@@ -21,6 +22,7 @@ from autobiopsy.hardware.sim import plugin
 from autobiopsy.hardware.sim.arm import SimArm, SimArmConfig, make_arm
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 from autobiopsy.kinematics import RobotModel
+from autobiopsy.model import Pose
 
 
 @pytest.fixture
@@ -191,3 +193,27 @@ def test_position_servo_is_speed_limited(world: SimWorld) -> None:
     assert max(speeds) <= arm.description.dq_max[0]
     assert max(speeds) > 0.8 * arm.description.dq_max[0]
     assert st.q[0] == pytest.approx(target[0], abs=1e-3)
+
+
+def test_servo_record_is_the_validated_record(world: SimWorld) -> None:
+    """The servo's state skips pydantic (``Record.trusted``) only when it may: the record
+    equals the validated one, its arrays are read-only and its own, and a non-finite sample
+    goes through the validation and is refused as before."""
+    arm = _arm(world)
+    st = arm.servo_joint_positions(arm.description.home_q)
+    ref = arm.state()  # the public state() validates
+    assert type(st) is ArmState and type(st.flange_pose) is Pose
+    assert st.model_dump_json() == ref.model_dump_json() and repr(st) == repr(ref)
+    assert st.model_fields_set == ref.model_fields_set
+    assert ArmState.__pydantic_post_init__ is None and Pose.__pydantic_post_init__ is None
+    for a in (st.q, st.dq, st.tau, st.wrench, st.flange_pose.matrix):
+        assert not a.flags.writeable
+    assert not np.shares_memory(st.q, arm.servo_joint_positions(arm.description.home_q).q)
+    sample = arm._sample()
+    assert sample._trusted()  # the fast path is the one taken
+    sample.dq[3] = np.nan
+    assert not sample._trusted()
+    with pytest.raises(ValidationError, match="NaN"):
+        sample.record()
+    with pytest.raises(ValueError, match="every field"):
+        Pose.trusted({"matrix": np.eye(4)})
