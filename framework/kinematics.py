@@ -249,18 +249,28 @@ class RobotModel:
     def update(self, q: ArrayLike, dq: ArrayLike,
                tool: Pose | ArrayLike | None = None) -> DynamicsTerms:
         """Pose, Jacobian (at the tool frame if given), M(q) and c + g in one pass."""
-        fid = self.frame_id(tool)
+        T, J, M, nle = self.terms(q, dq, self.frame_id(tool))
+        return DynamicsTerms(pose=T, jacobian=J, mass=M, nle=nle.copy())
+
+    def terms(self, q: ArrayLike, dq: ArrayLike, frame: int
+              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`update` for a control loop: the pose (4, 4, B), Jacobian (6, n), M(q)
+        (n, n, kg·m²) and c + g (n, N·m) of pinocchio frame ``frame`` (from
+        :meth:`frame_id`, looked up once per loop), as a tuple. The same values as
+        :meth:`update`, bit for bit, but c + g may be a view of the model's workspace: valid
+        until the next call on this model (copy it to keep it). M is a C-ordered copy
+        (pinocchio's is column-major, and a product with it sums in another order)."""
         md, dd = self.model, self.data
         pin.computeAllTerms(md, dd, self._to_model(q), self._to_model(dq))
-        T = self._to_base(pin.updateFramePlacement(md, dd, fid).homogeneous)
-        J = self._jac_to_base(pin.getFrameJacobian(md, dd, fid, _LWA))
+        T = self._to_base(pin.updateFramePlacement(md, dd, frame).homogeneous)
+        J = self._jac_to_base(pin.getFrameJacobian(md, dd, frame, _LWA))
         M = dd.M.copy() if self._full_mass else self._symmetric(dd.M)
-        nle = dd.nle.copy()
+        nle = dd.nle
         if self._perm is not None:
             J = J[:, self._perm]
             M = M[np.ix_(self._perm, self._perm)]
             nle = nle[self._perm]
-        return DynamicsTerms(pose=T, jacobian=J, mass=M, nle=nle)
+        return T, J, M, nle
 
     # --- inverse kinematics -------------------------------------------------------------
     def within_limits(self, q: ArrayLike, margin_rad: float = 0.0) -> bool:

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autobiopsy.context import BuildContext
-from autobiopsy.devices import Arm, ArmState, Capability, ImpedanceSettings
+from autobiopsy.devices import Arm, ArmState, Capability, ImpedanceSettings, NeedleWait
 from autobiopsy.errors import ControlError
 from autobiopsy.kinematics import IkOptions, RobotModel
 from autobiopsy.model import MotionResult, Pose
@@ -81,6 +81,7 @@ class ImpedanceController(KinematicController):
         self._native_arm: Arm | None = None
         # the set-point (T_B^U), null-space posture and end time of the last hold
         self._hold_chain: tuple[FloatArray, FloatArray, float] | None = None
+        self._moves = 0  # moves begun (a holder's loop is stale after one)
 
     # --- public ----------------------------------------------------------------------------
     def uses_native_impedance(self, arm: Arm) -> bool:
@@ -107,6 +108,7 @@ class ImpedanceController(KinematicController):
             TargetUnreachable: no IK solution for the target.
             ControlError: the arm offers neither joint torques nor built-in impedance.
         """
+        self._moves += 1
         if not self.in_workspace(target):
             return self.skipped(arm, target)
         native = self._prepare(arm)
@@ -136,6 +138,33 @@ class ImpedanceController(KinematicController):
             ForceLimitExceeded: the axial force passed the safety limit (arm stopped).
             ControlError: the arm offers neither joint torques nor built-in impedance.
         """
+        loop, start, t0 = self._hold_loop(arm)
+        self._hold_for(loop, duration_s)
+        return self.result(arm, loop.state, start, loop.wd, loop.state.time_s - t0, True)
+
+    def holder(self, arm: Arm) -> NeedleWait:
+        """A ``wait(dt)`` for one needle move (:data:`~autobiopsy.devices.NeedleWait`) that
+        holds as :meth:`hold` does — the first call is a :meth:`hold` — and then continues
+        that hold's chain with its control loop, set-point and force watchdog instead of
+        setting them up again and building a :class:`MotionResult` no one reads (a needle
+        move is hundreds of 10 ms waits, and between two of them only the driver runs: the
+        arm's clock has not moved). The same control periods, bit for bit. A hold or move in
+        between ends the reuse (the next call is a :meth:`hold` again)."""
+        kept: list[tuple[_Loop, tuple[FloatArray, FloatArray, float] | None, int]] = []
+
+        def wait(dt: float) -> None:
+            if kept and kept[0][1] is self._hold_chain and kept[0][2] == self._moves:
+                loop = kept[0][0]
+            else:
+                loop, _, _ = self._hold_loop(arm)
+            self._hold_for(loop, dt)
+            kept[:] = [(loop, self._hold_chain, self._moves)]
+
+        return wait
+
+    def _hold_loop(self, arm: Arm) -> tuple[_Loop, Pose, float]:
+        """A control loop from the arm's state with the hold's set-point (``hold_sp``), the
+        probe pose and the time (s) it starts from."""
         native = self._prepare(arm)
         off = self.tool_offset(arm)
         wd = self.watchdog(arm)
@@ -159,13 +188,20 @@ class ImpedanceController(KinematicController):
             lateral = T_now[:3, 3] - T_sp[:3, 3]
             T_sp[:3, 3] += lateral - (lateral @ z) * z
             q_base = q_now
-        for _ in range(max(1, round(duration_s / arm.control_period_s))):
+        loop.hold_sp = (T_sp, q_base)
+        return loop, start, t0
+
+    def _hold_for(self, loop: _Loop, duration_s: float) -> None:
+        """Run the hold's control periods for ``duration_s`` seconds (at least one)."""
+        assert loop.hold_sp is not None
+        T_sp, q_base = loop.hold_sp
+        for _ in range(max(1, round(duration_s / loop.dt))):
             loop.servo(T_sp, q_base)
         self._hold_chain = (T_sp, q_base, loop.state.time_s)
-        return self.result(arm, loop.state, start, wd, loop.state.time_s - t0, True)
 
     def release(self, arm: Arm) -> None:
         """Leave the arm's built-in impedance mode if this controller started it."""
+        self._moves += 1
         self._in_sweep = False
         self._base_q = None
         native = self._native_arm
@@ -322,8 +358,12 @@ class _Loop:
         self.robot = ctl.robot(arm)
         self.force_sensing = arm.has(Capability.FORCE_SENSING)
         self.tau_max = np.asarray(arm.description.tau_max, dtype=float)
-        self.zero = np.zeros(len(self.tau_max))
         self.force = wd.last_force_n
+        self.hold_sp: tuple[FloatArray, FloatArray] | None = None  # set by a hold
+        # what the torque law looks up once per move instead of every period
+        self.frame = self.robot.frame_id(off)
+        self.neg_tau_max = -self.tau_max
+        self.inertia_update_s = ctl.config.inertia_update_s
 
     def step(self, q_base: FloatArray, contact: bool, dq_base: FloatArray | None = None,
              ddq_base: FloatArray | None = None, T_base: FloatArray | None = None) -> None:
@@ -343,12 +383,40 @@ class _Loop:
             q_cmd = self.robot.ik_step(T_sp, q_base, self.off, iterations=1)
             self.state = self.arm.servo_impedance_setpoint(q_cmd)
         else:
-            tau = self.ctl._torque(self.robot, self.state.q, self.state.dq, T_sp, q_base,
-                                   self.zero if dq_base is None else dq_base,
-                                   self.zero if ddq_base is None else ddq_base,
-                                   self.off, self.dt, self.tau_max)
+            state = self.state
+            tau = self.torque(state.q, state.dq, T_sp, q_base, dq_base, ddq_base)
             self.state = self.arm.servo_joint_torques(tau)
         self.force = self.wd.check(self.state, self.ctl.probe_axis(self.state, self.off))
+
+    def torque(self, q: FloatArray, dq: FloatArray, T_sp: FloatArray, q_null: FloatArray,
+               dq_ref: FloatArray | None, ddq_ref: FloatArray | None) -> FloatArray:
+        """:meth:`ImpedanceController._torque` for this move's arm and tool, operation for
+        operation (the same torques bit for bit; ``tests/control/test_law.py``) without its
+        per-period set-up: the tool frame is looked up once, c + g is used in pinocchio's
+        workspace, not copied, and a reference velocity or acceleration that is
+        None (at rest) is left out instead of subtracting or multiplying zeros (q̇ − 0 = q̇
+        and M·0 = 0 exactly)."""
+        ctl = self.ctl
+        robot = self.robot
+        T, J, M, nle = robot.terms(q, dq, self.frame)
+        e = robot.pose_error(T, T_sp)
+        ctl._D_age += self.dt
+        if ctl._D_age >= self.inertia_update_s:
+            ctl._D = ctl.damping_matrix(J, M, self.dt)
+            ctl._W = np.asarray(np.linalg.inv(J @ J.T + ctl._reg6), dtype=np.float64)
+            ctl._D_age = 0.0
+        dq_rel = dq if dq_ref is None else dq - dq_ref
+        tau = J.T @ (ctl._K * e - ctl._D @ (J @ dq_rel))
+        if ctl._kn > 0:
+            y = M @ (ctl._kn * (q_null - q) - ctl._dn * dq_rel)
+            tau += y - J.T @ (ctl._W @ (J @ y))
+        if ddq_ref is None:
+            tau += nle
+        else:
+            tau += nle + M @ ddq_ref
+        np.maximum(tau, self.neg_tau_max, out=tau)
+        np.minimum(tau, self.tau_max, out=tau)
+        return tau
 
     def free(self, segment: JointSegment) -> None:
         for qk, dqk, ddqk in zip(segment.positions, segment.velocities,

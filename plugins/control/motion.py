@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from autobiopsy import transforms as tf
 from autobiopsy.context import BuildContext
-from autobiopsy.devices import Arm, ArmState
+from autobiopsy.devices import Arm, ArmState, NeedleWait
 from autobiopsy.kinematics import RobotModel
 from autobiopsy.model import MotionResult, Pose
 from autobiopsy.plugins.control.config import MotionConfig
@@ -87,6 +87,14 @@ class KinematicController(Controller):
         hover pose."""
         p = self.probe_pose_q(arm, state.q)[:3, 3]
         return bool(np.linalg.norm(p - target[:3, 3]) > self.config.approach_trigger_m)
+
+    def holder(self, arm: Arm) -> NeedleWait:
+        """A ``wait(dt)`` for one needle move (:data:`~autobiopsy.devices.NeedleWait`): a
+        :meth:`hold` of ``dt`` seconds per call (the controllers keep their set-up across the
+        calls instead)."""
+        def wait(dt: float) -> None:
+            self.hold(arm, dt)
+        return wait
 
     # --- results -------------------------------------------------------------------------
     def result(self, arm: Arm, state: ArmState, target: Pose, watchdog: ForceWatchdog,

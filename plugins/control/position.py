@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autobiopsy.context import BuildContext
-from autobiopsy.devices import Arm, ArmState, Capability
+from autobiopsy.devices import Arm, ArmState, Capability, NeedleWait
 from autobiopsy.errors import ControlError
 from autobiopsy.model import MotionResult, Pose
 from autobiopsy.plugins.control.config import PositionConfig
@@ -34,6 +34,7 @@ class PositionController(KinematicController):
     def __init__(self, config: PositionConfig, context: BuildContext) -> None:
         super().__init__(config, context)
         self._q_set: FloatArray | None = None  # the last move's joint set-point
+        self._holds = 0  # holds and moves begun (a holder's state is stale after another)
 
     def hold(self, arm: Arm, duration_s: float) -> MotionResult:
         """Stiff hold: stream the last move's joint set-point for ``duration_s`` seconds of
@@ -46,14 +47,43 @@ class PositionController(KinematicController):
             ForceLimitExceeded: the axial force passed the safety limit (arm stopped).
             ControlError: the arm takes no joint positions.
         """
-        if not arm.has(Capability.JOINT_POSITION):
-            raise ControlError(f"{type(arm).__name__} takes no joint positions; the position "
-                               "controller needs Capability.JOINT_POSITION")
+        self._holds += 1
+        self._require_joint_positions(arm)
         off = self.tool_offset(arm)
         wd = self.watchdog(arm)
         state = arm.state()
         start = arm.probe_pose(state)
         t0 = state.time_s
+        state = self._hold_for(arm, state, duration_s, wd, off)
+        return self.result(arm, state, start, wd, state.time_s - t0, True)
+
+    def holder(self, arm: Arm) -> NeedleWait:
+        """A ``wait(dt)`` for one needle move (:data:`~autobiopsy.devices.NeedleWait`) that
+        holds as :meth:`hold` does — the first call is a :meth:`hold` — and then goes on from
+        the last period's state with the same force watchdog and tool offset instead of
+        reading the arm's state again and building a :class:`MotionResult` no one reads
+        (between two waits of a needle move only the driver runs: the arm's clock has not
+        moved). The same periods, bit for bit. A hold or move in between ends the reuse."""
+        kept: list[tuple[ArmState, ForceWatchdog, FloatArray, int]] = []
+
+        def wait(dt: float) -> None:
+            if kept and kept[0][3] == self._holds:
+                state, wd, off, _ = kept[0]
+                state = self._hold_for(arm, state, dt, wd, off)
+            else:
+                self._require_joint_positions(arm)
+                off = self.tool_offset(arm)
+                wd = self.watchdog(arm)
+                state = self._hold_for(arm, arm.state(), dt, wd, off)
+            self._holds += 1
+            kept[:] = [(state, wd, off, self._holds)]
+
+        return wait
+
+    def _hold_for(self, arm: Arm, state: ArmState, duration_s: float, wd: ForceWatchdog,
+                  off: FloatArray) -> ArmState:
+        """Stream the hold's set-point from ``state`` for ``duration_s`` seconds (at least one
+        period); returns the last state."""
         q = self._q_set
         q_now = np.asarray(state.q, dtype=float)
         if q is None or float(np.max(np.abs(q - q_now))) > 0.01:
@@ -61,7 +91,13 @@ class PositionController(KinematicController):
         for _ in range(max(1, round(duration_s / arm.control_period_s))):
             state = arm.servo_joint_positions(q)
             wd.check(state, self.probe_axis(state, off))
-        return self.result(arm, state, start, wd, state.time_s - t0, True)
+        return state
+
+    @staticmethod
+    def _require_joint_positions(arm: Arm) -> None:
+        if not arm.has(Capability.JOINT_POSITION):
+            raise ControlError(f"{type(arm).__name__} takes no joint positions; the position "
+                               "controller needs Capability.JOINT_POSITION")
 
     def move_to(self, arm: Arm, target: Pose, *, contact: bool = True) -> MotionResult:
         """Move the probe to ``target`` (``T_B^U``); see the module docstring.
@@ -71,11 +107,10 @@ class PositionController(KinematicController):
             TargetUnreachable: no IK solution.
             ControlError: the arm takes no joint positions.
         """
+        self._holds += 1
         if not self.in_workspace(target):
             return self.skipped(arm, target)
-        if not arm.has(Capability.JOINT_POSITION):
-            raise ControlError(f"{type(arm).__name__} takes no joint positions; the position "
-                               "controller needs Capability.JOINT_POSITION")
+        self._require_joint_positions(arm)
         cfg = self.config
         off = self.tool_offset(arm)
         wd = self.watchdog(arm)

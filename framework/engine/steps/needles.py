@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from autobiopsy.calibration.apply import guide_offset_rad
-from autobiopsy.devices import takes_wait
+from autobiopsy.devices import NeedleWait, takes_wait
 from autobiopsy.engine.steps.base import Step, StepContext, StepSkipped
 from autobiopsy.engine.steps.preflight import check_probe_pose
 from autobiopsy.engine.steps.scan import acquire
@@ -90,8 +90,17 @@ class Needles(Step):
         except (NeedleError, TargetUnreachable) as exc:
             raise StepSkipped(f"no safe aim from the reached pose: {exc}", exc) from exc
         confirmed_mm = self.confirm(ctx, lesion, plan.target)
-        # the controller keeps holding the probe while the needle moves (takes_wait)
-        hold = {"wait": lambda dt: ctl.hold(arm, dt)} if takes_wait(needle.insert) else {}
+        # the controller keeps holding the probe while the needle moves (takes_wait): one
+        # wait per needle move, from the controller's holder when it has one (its set-up is
+        # kept across the move's hundreds of waits), else a hold per wait
+        holder = getattr(ctl, "holder", None)
+        waits = takes_wait(needle.insert)
+
+        def hold() -> dict[str, NeedleWait]:
+            if not waits:
+                return {}
+            return {"wait": holder(arm) if holder is not None else lambda dt: ctl.hold(arm, dt)}
+
         # the guide's calibrated offset (true − commanded): command the angle that gives the plan's
         command = plan.angle_rad - guide_offset_rad(getattr(rig, "calibration", None))
         guide = arm.tool.needle_guide
@@ -99,9 +108,9 @@ class Needles(Step):
             raise StepSkipped(f"the guide angle {np.rad2deg(command):.1f}° (planned "
                               f"{np.rad2deg(plan.angle_rad):.1f}° less the calibrated offset) is "
                               "outside the guide's range", TargetUnreachable("guide range"))
-        needle.set_angle(command, **hold)
+        needle.set_angle(command, **hold())
         ctx.data["needle_inserted"] = True
-        st = needle.insert(plan.depth_m, **hold)
+        st = needle.insert(plan.depth_m, **hold())
         t_end = ctx.device_time() or t_start
         frames = [acquire(ctx, len(ctx.data.get("frames", [])) + i)[0]
                   for i in range(flow.needle_frames)]
@@ -131,7 +140,7 @@ class Needles(Step):
                 None if result.error_m is None else 1e3 * result.error_m)
         ctx.notify("autobiopsy_insertion_finished", insertion=insertion, results=results,
                    lesion=lesion, run_id=ctx.run_id, run_dir=str(ctx.run_dir))
-        needle.retract(**hold)
+        needle.retract(**hold())
         ctx.data["needle_inserted"] = False
         return summary
 
