@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -92,6 +93,10 @@ BEFORE_ISSUE13_PARTS = {"radius_search": None, "suppress_candidates": False,
                         "retest_alternatives": False}
 """``cht-cir`` without the best-radius pre-screen, the candidate suppression and the retest:
 its time is measured next to the default's, in the same process, as the baseline."""
+REFERENCE_REV = "945d86d"
+"""The detector (``plugins/detection`` at this commit) the external part times in the same
+process as the current one (``--reference``): the detector before the work-bounding pass of
+issue 13. Its CPU median ratio is printed."""
 POLARITIES = ("hyperechoic", "hypoechoic")
 BIG_MM = 10.0
 DETECTORS = ("hough", "cht-cir")
@@ -434,6 +439,37 @@ def score_external(detector: Any, frames: list[ExternalFrame], polarity: str) ->
             "fp_per_frame": fp / max(len(frames), 1), "_times_ms": times, "_cpu_ms": cpu}
 
 
+def reference_detector(rev: str, name: str, **params: Any) -> Any:
+    """Detector ``name`` (``cht-cir`` or ``hough``) as ``plugins/detection`` was at git
+    revision ``rev``, loaded beside the current one (its modules renamed into a package of
+    their own, read with ``git show``), configured with ``params``."""
+    import importlib
+    import subprocess
+    import tempfile
+
+    from autobiopsy.context import BuildContext
+
+    pkg = "_detection_" + "".join(c for c in rev if c.isalnum())
+    if pkg not in sys.modules:
+        files = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", rev,
+                                "plugins/detection/"], check=True, capture_output=True,
+                               text=True).stdout.split()
+        root = Path(tempfile.mkdtemp(prefix="detection_ref_")) / pkg
+        root.mkdir()
+        for path in files:
+            if path.endswith(".py"):
+                text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"],
+                                      check=True, capture_output=True, text=True).stdout
+                text = text.replace("autobiopsy.plugins.detection", pkg)
+                (root / Path(path).name).write_text(text)
+        sys.path.insert(0, str(root.parent))
+    module, cls, conf = (("cht_cir", "ChtCirDetector", "ChtCirConfig") if name == "cht-cir"
+                         else ("hough", "HoughDetector", "HoughConfig"))
+    config = getattr(importlib.import_module(f"{pkg}.config"), conf)(**params)
+    factory = getattr(importlib.import_module(f"{pkg}.{module}"), cls)
+    return factory(config, BuildContext(slot="detector"))
+
+
 def worst_case_frames(n: int, seed: int = 0) -> list[UltrasoundFrame]:
     """``n`` synthetic 512 x 512 frames that maximise the per-frame work: dense bright discs
     of every searched size on speckle, blob texture, white noise, concentric rings and a
@@ -472,47 +508,86 @@ def timing(times_ms: list[float]) -> dict[str, float | None]:
             "ms_max": float(t.max())}
 
 
+class _Replay:
+    """A detector that returns detections computed beforehand (by frame index), with the
+    times they took: scoring and timing are then separated, so all detectors can be timed
+    interleaved frame by frame (a change of the machine's load hits them alike)."""
+
+    def __init__(self, outputs: dict[int, Any]) -> None:
+        self.outputs = outputs
+
+    def detect(self, frame: UltrasoundFrame) -> Any:
+        return self.outputs[id(frame)]
+
+
 def run_external(limit: int | None = None, worst: int = 10,
                  seed: int = 0, root: Path = EXTERNAL_DIR,
-                 baseline: bool = True) -> dict[str, Any]:
+                 baseline: bool = True, reference: str | None = REFERENCE_REV,
+                 repeats: int = 1) -> dict[str, Any]:
     """The external set in ``root`` and the worst-case frames; returns the JSON-ready
     results. ``baseline``: also time ``cht-cir`` with :data:`BEFORE_ISSUE13_PARTS` (bright
-    mode) on the same frames, and the median ratio."""
+    mode) on the same frames, and the median ratio. ``reference``: also time ``cht-cir`` and
+    ``hough`` as they were at that git revision (:func:`reference_detector`; None: not), and
+    the ratios. Every detector runs on frame i before any runs on frame i + 1 (thread CPU
+    and wall time per call); ``repeats`` passes over the frames."""
     frames = load_external(root, limit=limit)
     results: dict[str, Any] = {"set": str(root.relative_to(ROOT)),
-                               "frames": len(frames), "scores": [], "timing": {}}
+                               "frames": len(frames), "scores": [], "timing": {},
+                               "reference": reference}
     if not frames:
         return results
     worst_frames = worst_case_frames(worst, seed)
-    runs: list[tuple[str, str, dict[str, Any]]] = [
-        (name, polarity, {}) for name in DETECTORS for polarity in POLARITIES]
+    runs: list[tuple[str, str, dict[str, Any], str]] = [
+        (name, polarity, {}, "") for name in DETECTORS for polarity in POLARITIES]
     if baseline:
-        runs.append(("cht-cir", "hyperechoic", BEFORE_ISSUE13_PARTS))
-    for name, polarity, extra in runs:
-        det = autobiopsy.create("detector", name, polarity=polarity, **extra)
-        det.detect(frames[0].frame)  # warm-up
-        sc = score_external(det, frames, polarity)
-        wt, wc = [], []
-        for f in worst_frames:
-            c0, t0 = time.thread_time(), time.perf_counter()
-            det.detect(f)
-            wt.append((time.perf_counter() - t0) * 1e3)
-            wc.append((time.thread_time() - c0) * 1e3)
-        key = f"{name}/{polarity}" + ("/before" if extra else "")
+        runs.append(("cht-cir", "hyperechoic", BEFORE_ISSUE13_PARTS, "before"))
+    if reference:
+        runs += [(name, "hyperechoic", {}, "reference") for name in DETECTORS]
+    dets = {}
+    for name, polarity, extra, tag in runs:
+        key = f"{name}/{polarity}" + (f"/{tag}" if tag else "")
+        dets[key] = (reference_detector(reference, name, polarity=polarity, **extra)
+                     if tag == "reference" and reference else
+                     autobiopsy.create("detector", name, polarity=polarity, **extra))
+        dets[key].detect(frames[0].frame)  # warm-up
+    all_frames = [ef.frame for ef in frames] + worst_frames
+    outputs: dict[str, dict[int, Any]] = {k: {} for k in dets}
+    wall: dict[str, list[list[float]]] = {k: [[], []] for k in dets}
+    cpu: dict[str, list[list[float]]] = {k: [[], []] for k in dets}
+    for _ in range(max(repeats, 1)):
+        for i, f in enumerate(all_frames):
+            part = 0 if i < len(frames) else 1
+            for key, det in dets.items():
+                c0, t0 = time.thread_time(), time.perf_counter()
+                outputs[key][id(f)] = det.detect(f)
+                wall[key][part].append((time.perf_counter() - t0) * 1e3)
+                cpu[key][part].append((time.thread_time() - c0) * 1e3)
+    for (name, polarity, extra, tag), key in zip(runs, dets, strict=True):
+        sc = score_external(_Replay(outputs[key]), frames, polarity)
+        (we, ww), (ce, cw) = wall[key], cpu[key]
         results["timing"][key] = {
-            "external": timing(sc["_times_ms"]), "worst_case": timing(wt),
-            "all": timing(sc["_times_ms"] + wt),
-            "cpu_external": timing(sc["_cpu_ms"]), "cpu_worst_case": timing(wc),
-            "cpu_all": timing(sc["_cpu_ms"] + wc)}
+            "external": timing(we), "worst_case": timing(ww), "all": timing(we + ww),
+            "cpu_external": timing(ce), "cpu_worst_case": timing(cw),
+            "cpu_all": timing(ce + cw)}
         del sc["_times_ms"], sc["_cpu_ms"]
-        if extra:
+        if tag == "before":
             results["before"] = {"detector": name, "settings": extra, **sc}
+        elif tag == "reference":
+            results.setdefault("reference_scores", []).append({"detector": name, **sc})
         else:
             results["scores"].append({"detector": name, **sc})
+    now = results["timing"]["cht-cir/hyperechoic"]["cpu_all"]
     if baseline:
-        now = results["timing"]["cht-cir/hyperechoic"]["cpu_all"]["ms_median"]
         then = results["timing"]["cht-cir/hyperechoic/before"]["cpu_all"]["ms_median"]
-        results["cpu_ratio_vs_before"] = now / then if then else None
+        results["cpu_ratio_vs_before"] = now["ms_median"] / then if then else None
+    if reference:
+        ratios = {}
+        for name in DETECTORS:
+            a = results["timing"][f"{name}/hyperechoic"]["cpu_all"]
+            b = results["timing"][f"{name}/hyperechoic/reference"]["cpu_all"]
+            ratios[name] = {"median": a["ms_median"] / b["ms_median"],
+                            "p95": a["ms_p95"] / b["ms_p95"]}
+        results["cpu_ratio_vs_reference"] = ratios
     cir = next(s for s in results["scores"]
                if s["detector"] == "cht-cir" and s["polarity"] == "hyperechoic")
     t = results["timing"]["cht-cir/hyperechoic"]["cpu_all"]
@@ -546,6 +621,14 @@ def print_external(results: dict[str, Any]) -> None:
               f"{_fmt(b['precision'], '.3f')} recall {_fmt(b['recall'], '.3f')} ({b['tp']} TP, "
               f"{b['fp']} FP, {b['fn']} FN); CPU median ratio now / before "
               f"{_fmt(results.get('cpu_ratio_vs_before'), '.2f')}")
+    for sc in results.get("reference_scores", []):
+        b = sc["big"]
+        print(f"{sc['detector'] + ' (ref)':>20} hyperechoic >=10 mm pooled: precision "
+              f"{_fmt(b['precision'], '.3f')} recall {_fmt(b['recall'], '.3f')} ({b['tp']} TP, "
+              f"{b['fp']} FP, {b['fn']} FN) at {results['reference']}")
+    for name, r in results.get("cpu_ratio_vs_reference", {}).items():
+        print(f"{name:>20} CPU ratio now / reference {results['reference']} (external + "
+              f"worst case, interleaved): median {r['median']:.3f}, p95 {r['p95']:.3f}")
     for key, t in results["timing"].items():
         print(f"{key:<22} " + "  ".join(
             f"{part} median {_fmt(v['ms_median'], '.2f')} p95 {_fmt(v['ms_p95'], '.2f')} "
@@ -600,11 +683,17 @@ def main(argv: list[str] | None = None) -> int:
                     help="lesion diameters, mm")
     ap.add_argument("--noise", nargs="+", default=list(NOISE_LEVELS), choices=NOISE_LEVELS)
     ap.add_argument("--json", type=Path, help="write the figures as JSON here")
+    ap.add_argument("--reference", default=REFERENCE_REV,
+                    help="git revision of plugins/detection timed beside the current "
+                         "detector on the external + worst-case frames ('none': not)")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="passes over the external + worst-case frames for the timing")
     ap.add_argument("--tiny", action="store_true",
                     help="own: one size, default noise, 6 frames; external: 8 frames and "
                          "5 worst-case frames")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
+    load_start = list(os.getloadavg())
     if args.tiny:
         args.frames, args.sizes, args.noise = 6, [10.0], ["default"]
     results: dict[str, Any] = {"benchmark": "detection", "cells": [], "scans": [],
@@ -620,7 +709,9 @@ def main(argv: list[str] | None = None) -> int:
         status = 1 if short else 0
     if args.which in ("all", "external"):
         ext = run_external(limit=8 if args.tiny else None, worst=5 if args.tiny else 10,
-                           seed=args.seed)
+                           seed=args.seed,
+                           reference=None if args.reference == "none" else args.reference,
+                           repeats=args.repeats)
         results["external"] = ext
         print()
         print_external(ext)
@@ -629,13 +720,18 @@ def main(argv: list[str] | None = None) -> int:
             status = 1
     if args.which == "heldout" or (args.which == "all" and not args.tiny
                                    and (HELDOUT_DIR / "truth.json").exists()):
-        held = run_external(worst=0, seed=args.seed, root=HELDOUT_DIR, baseline=False)
+        held = run_external(worst=0, seed=args.seed, root=HELDOUT_DIR, baseline=False,
+                            reference=None)
         results["heldout"] = held
         print()
         print_external(held)
         if not held["frames"]:
             print(f"no held-out set in {HELDOUT_DIR}", file=sys.stderr)
             status = 1
+    results["load_average"] = {"start": load_start, "end": list(os.getloadavg())}
+    print(f"\nload average (1, 5, 15 min): start {load_start[0]:.2f} {load_start[1]:.2f} "
+          f"{load_start[2]:.2f}, end " + " ".join(f"{v:.2f}" for v in os.getloadavg())
+          + f" on {os.cpu_count()} cores")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2, allow_nan=False) + "\n")
