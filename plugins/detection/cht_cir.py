@@ -154,6 +154,18 @@ def axial_sectors(n_sectors: int) -> np.ndarray:
     return np.flatnonzero(off <= np.pi / 4.0 + 1e-9)
 
 
+def distinct_circles(circles: list[tuple[float, float, float]], overlap: float
+                     ) -> list[tuple[float, float, float]]:
+    """Hough circles (x, y, r), strongest first, without those whose centre lies within
+    ``overlap`` × the radius of a stronger kept one (the larger of the two radii)."""
+    out: list[tuple[float, float, float]] = []
+    for x, y, r in circles:
+        if all((x - kx) ** 2 + (y - ky) ** 2 >= (overlap * max(r, kr)) ** 2
+               for kx, ky, kr in out):
+            out.append((x, y, r))
+    return out
+
+
 def suppress_overlaps(kept: list[Candidate], strength: list[float]) -> list[Candidate]:
     """Greedy suppression: strongest first, drop circles whose centre lies inside a kept one."""
     order = np.argsort(-np.asarray(strength), kind="stable")
@@ -214,8 +226,11 @@ class ChtCirDetector(CircleDetector):
         delta = prep.lengths.delta_px / prep.scale
         lo, hi = cfg.radius_search
         r_min, r_max = self._radius_range(prep)
+        circles = hough_circles(prep, cfg)
+        if cfg.hough_overlap is not None:
+            circles = distinct_circles(circles, cfg.hough_overlap)
         return [best_radius(prep, x, y, r, delta, lo, hi, r_min, r_max)[0]
-                for x, y, r in hough_circles(prep, cfg)]
+                for x, y, r in circles]
 
     @staticmethod
     def _radius_range(prep: Prepared) -> tuple[float, float]:

@@ -370,8 +370,10 @@ def target_pixels(prep: Prepared, signal: NDArray[np.uint8], center_xy: tuple[fl
     sh, sw = signal.shape
     wx = np.minimum(xs // prep.scale, sw - 1)
     wy = np.minimum(ys // prep.scale, sh - 1)
-    sig = signal[np.ix_(wy, wx)]
-    ok = inside & prep.valid[np.ix_(wy, wx)] & (sig > threshold)
+    # The test on the working pixels the grid touches, then spread to the grid points.
+    bx0, bx1, by0, by1 = int(wx[0]), int(wx[-1]) + 1, int(wy[0]), int(wy[-1]) + 1
+    block = (signal[by0:by1, bx0:bx1] > threshold) & prep.valid[by0:by1, bx0:bx1]
+    ok = inside & block[np.ix_(wy - by0, wx - bx0)]
     iy, ix = np.nonzero(ok)
     return np.column_stack([xs[ix], ys[iy]]).astype(np.int32)
 

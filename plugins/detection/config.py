@@ -178,6 +178,7 @@ class ChtCirConfig(HoughConfig):
     radius_search: tuple[float, float] | None = (0.6, 1.8)
     suppress_candidates: bool = True
     retest_alternatives: bool = True
+    hough_overlap: float | None = Field(default=None, gt=0.0, le=2.0)
 
     @model_validator(mode="after")
     def _radius_search(self) -> ChtCirConfig:

@@ -46,9 +46,9 @@ class RadialProfile:
 
     def __post_init__(self) -> None:
         # Whole-circle columns as Python lists: scalar look-ups are then cheap.
-        object.__setattr__(self, "_sum", self.sums.sum(axis=0).tolist())
-        object.__setattr__(self, "_count", self.counts.sum(axis=0).tolist())
-        object.__setattr__(self, "_total", self.totals.sum(axis=0).tolist())
+        one = self.sums.shape[0] == 1
+        for name, a in (("_sum", self.sums), ("_count", self.counts), ("_total", self.totals)):
+            object.__setattr__(self, name, (a[0] if one else a.sum(axis=0)).tolist())
 
     @property
     def n_sectors(self) -> int:
