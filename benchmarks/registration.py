@@ -36,6 +36,7 @@ from autobiopsy.hardware.sim.camera import SimCameraConfig, SimDepthCamera
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 from autobiopsy.kinematics import RobotModel
 from autobiopsy.model import Lesion, Pose, RGBDCapture
+from autobiopsy.plugins.evaluation.ground_truth import liver_centroid_offset
 from autobiopsy.plugins.needle.ings import IngsConfig, IngsPlanner
 from autobiopsy.plugins.planning.multi_sweep import MultiSweepConfig, MultiSweepPlanner
 from autobiopsy.plugins.registration.atir import AtirConfig, AtirRegistration
@@ -79,7 +80,7 @@ def run(errors: list[str], seeds: int, repeats: int) -> dict[str, Any]:
             try:
                 cap = capture(world)
                 atlas = world.atlas()
-                liver_true = world.phantom.liver_mesh_b().vertices.mean(axis=0)
+                liver_true = world.phantom.liver_mesh_b()
                 lesions = world.lesions_truth()
                 tool = world.tool
             finally:
@@ -93,7 +94,7 @@ def run(errors: list[str], seeds: int, repeats: int) -> dict[str, Any]:
                 ms, reg = timed(lambda: stage.register(cap, kp, atlas), repeats)  # noqa: B023
                 times.setdefault(key, []).extend(ms)
                 regs[key] = (stage, reg)
-                e = reg.map_points(atlas.organs["liver"].vertices).mean(axis=0) - liver_true
+                e = liver_centroid_offset(reg, atlas, liver_true)
                 acc.setdefault(f"{err_name}/{key}", []).append(
                     [float(np.linalg.norm(e[:2])), float(e[2])])
             stage, reg = regs["registration/atir"]

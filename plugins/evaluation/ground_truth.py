@@ -31,6 +31,7 @@ from autobiopsy.model import (
     Lesion,
     LesionMatch,
     RegistrationResult,
+    SurfaceMesh,
     TargetingResult,
     TruthSummary,
     UltrasoundFrame,
@@ -39,7 +40,7 @@ from autobiopsy.plugins.evaluation.config import GroundTruthConfig
 from autobiopsy.stages import Evaluator
 
 __all__ = ["GroundTruthConfig", "GroundTruthEvaluator", "liver_centroid_offset", "match_lesions",
-           "point_line_distance"]
+           "point_line_distance", "solid_centroid"]
 
 
 def point_line_distance(point: NDArray[np.float64], base: NDArray[np.float64],
@@ -96,14 +97,40 @@ def match_lesions(estimates: Sequence[Lesion], truths: Sequence[TrueLesion],
     return out
 
 
+def solid_centroid(vertices: NDArray[np.float64],
+                   triangles: NDArray[np.integer]) -> NDArray[np.float64]:
+    """The centroid (3,) of the solid a closed triangle mesh bounds, in the vertices' frame and
+    unit: the volume-weighted mean of the signed tetrahedra each triangle forms with the origin
+    (the divergence theorem), so it does not depend on how densely a part of the surface is
+    sampled — a generated mesh and a marching-cubes surface of the same organ agree, where their
+    vertex means do not (4.6 mm apart for the simulated liver). The mesh must be closed and
+    consistently oriented; one that encloses no volume (flat) gives the area-weighted mean of
+    its triangles' centroids, and one without triangles its vertex mean."""
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles)
+    if len(t) == 0:
+        return np.asarray(v.mean(axis=0))
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    # translate to the vertex mean first: the same solid, better-conditioned products
+    o = v.mean(axis=0)
+    a, b, c = a - o, b - o, c - o
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if abs(vol.sum()) > 1e-9 * max(float(area.sum()), 1e-30) ** 1.5:
+        return np.asarray(o + (vol[:, None] * (a + b + c)).sum(axis=0) / (4.0 * vol.sum()))
+    return np.asarray(o + (area[:, None] * (a + b + c)).sum(axis=0) / (3.0 * area.sum()))
+
+
 def liver_centroid_offset(registration: RegistrationResult, atlas: Atlas,
-                          true_liver_vertices_b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Registered minus true liver centroid (3,) in B, metres: the mean of the atlas liver's
-    vertices mapped by ``registration`` minus the mean of the true liver's vertices (the
-    simulated atlas liver is the true liver's mesh, so with an exact registration the two
-    means coincide)."""
-    registered = registration.map_points(atlas.organs["liver"].vertices).mean(axis=0)
-    return np.asarray(registered - np.asarray(true_liver_vertices_b).mean(axis=0))
+                          true_liver: SurfaceMesh) -> NDArray[np.float64]:
+    """Registered minus true liver centroid (3,) in B, metres: the centroid of the solid the
+    atlas liver's surface bounds, mapped by ``registration``, minus that of the true liver's
+    surface (:func:`solid_centroid`). The registration is a similarity, so mapping the
+    centroid is mapping the solid."""
+    liver = atlas.organs["liver"]
+    registered = registration.map_points(
+        solid_centroid(liver.vertices, liver.triangles)[None, :])[0]
+    return np.asarray(registered - solid_centroid(true_liver.vertices, true_liver.triangles))
 
 
 class GroundTruthEvaluator(Evaluator):
@@ -174,7 +201,7 @@ class GroundTruthEvaluator(Evaluator):
         liver = world.organ_truth("liver")
         if registration is not None and atlas is not None and liver is not None \
                 and "liver" in atlas.organs:
-            offset = liver_centroid_offset(registration, atlas, liver.vertices)
+            offset = liver_centroid_offset(registration, atlas, liver)
         rows = match_lesions(lesions, world.lesions_truth(), self.config.max_match_m)
         return TruthSummary(
             liver_centroid_offset_m=offset,

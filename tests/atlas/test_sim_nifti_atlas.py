@@ -12,21 +12,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 import pytest
 import yaml
 
 import autobiopsy
 from autobiopsy.context import BuildContext
-from autobiopsy.export.slicer import write_markups
-from autobiopsy.hardware.sim.phantom.atlas import atlas_similarity
-from autobiopsy.hardware.sim.phantom.body import make_body
+from autobiopsy.hardware.sim.phantom.ct_export import R_RAS_SIM, write_ct_atlas
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 from autobiopsy.model import Atlas, RGBDCapture
 from autobiopsy.nifti_atlas import load_nifti_atlas
 from autobiopsy.plugins.registration.atir import AtirConfig, AtirRegistration
 from autobiopsy.plugins.registration.keypoints import ColorMarkerConfig, ColorMarkerDetector
-from tests.atlas import volumes as vm
 from tests.registration.test_sim_localize import _capture
 
 pytestmark = pytest.mark.slow  # a simulated world and its capture, ~5 s
@@ -34,56 +30,6 @@ pytestmark = pytest.mark.slow  # a simulated world and its capture, ~5 s
 ROOT = Path(__file__).resolve().parents[2]
 SPACING_MM = (2.5, 3.0, 3.5)
 VOXEL_M = 1e-3 * max(SPACING_MM)
-
-# The simulated atlas frame is the mannequin's (x: patient's left, y: head, z: up from the
-# table); a CT's RAS+ frame has x: right, y: anterior, z: superior.
-R_RAS_SIM = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
-
-
-def write_sim_atlas(world: SimWorld, folder: Path) -> None:
-    """``body_trunc.nii.gz``, ``liver.nii.gz`` and ``landmarks.mrk.json`` (LPS) of the world's
-    atlas, in RAS+ = ``R_RAS_SIM`` · (simulated atlas frame)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    config = world.phantom.config
-    atlas = world.atlas()
-    S_A_M = atlas_similarity(config.atlas)
-    generic = make_body(config, seed=0, bumps=False, height_factor=config.atlas.height_factor,
-                        width_factor=config.atlas.width_factor)
-    skin_ras = atlas.skin.vertices @ R_RAS_SIM.T * 1e3
-    lo, hi = skin_ras.min(axis=0) - 20.0, skin_ras.max(axis=0) + 20.0
-    center = (lo + hi) / 2.0
-    shape = tuple(int(n) for n in np.ceil(1.1 * (hi - lo) / SPACING_MM))
-    affine = vm.grid_affine(shape, SPACING_MM, center, rpy_rad=(0.04, -0.03, 0.08))  # type: ignore[arg-type]
-    centers_m = vm.voxel_centers_mm(shape, affine).reshape(-1, 3) * 1e-3  # type: ignore[arg-type]
-
-    # body: above the table and under the skin height field, in the mannequin frame
-    S_M_A = np.linalg.inv(S_A_M)
-    p_m = centers_m @ (S_M_A[:3, :3] @ R_RAS_SIM.T).T + S_M_A[:3, 3]
-    top = world.phantom.config.abdomen_height_m * 2.0
-    maybe = np.flatnonzero((p_m[:, 2] >= 0.0) & (p_m[:, 2] <= top))
-    h, _, _ = generic.height(p_m[maybe, 0], p_m[maybe, 1])
-    body = np.zeros(len(p_m), dtype=np.uint8)
-    body[maybe] = (p_m[maybe, 2] <= h) & (h > 0.0)
-    vm.save(folder / "body_trunc.nii.gz", body.reshape(shape), affine)
-
-    # liver: inside its closed surface
-    liver = atlas.organs["liver"]
-    liver_ras = liver.vertices @ R_RAS_SIM.T
-    mesh = o3d.t.geometry.TriangleMesh()
-    mesh.vertex.positions = o3d.core.Tensor.from_numpy(liver_ras.astype(np.float32))
-    mesh.triangle.indices = o3d.core.Tensor.from_numpy(liver.triangles.astype(np.int32))
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(mesh)
-    near = np.flatnonzero(np.all((centers_m >= liver_ras.min(axis=0) - VOXEL_M)
-                                 & (centers_m <= liver_ras.max(axis=0) + VOXEL_M), axis=1))
-    occupied = np.zeros(len(centers_m), dtype=np.uint8)
-    query = o3d.core.Tensor.from_numpy(centers_m[near].astype(np.float32))
-    occupied[near] = scene.compute_occupancy(query).numpy().astype(np.uint8)
-    vm.save(folder / "liver.nii.gz", occupied.reshape(shape), affine)
-
-    write_markups(folder / "landmarks.mrk.json",
-                  {k: R_RAS_SIM @ v for k, v in atlas.keypoints.items()}, space="LPS")
-
 
 Sim = tuple[SimWorld, RGBDCapture, Atlas, Path]  # world, capture, NIfTI atlas, its folder
 
@@ -93,7 +39,7 @@ def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
     world = SimWorld(WorldConfig(errors="default"), seed=0)
     try:
         folder = tmp_path_factory.mktemp("lab") / "patient-ct"
-        write_sim_atlas(world, folder)
+        write_ct_atlas(world, folder, spacing_mm=SPACING_MM)
         yield world, _capture(world), load_nifti_atlas(folder), folder
     finally:
         world.close()

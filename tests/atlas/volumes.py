@@ -10,8 +10,8 @@ import nibabel as nib
 import numpy as np
 from numpy.typing import NDArray
 
-from autobiopsy import transforms as tf
 from autobiopsy.export.slicer import write_markups
+from autobiopsy.hardware.sim.phantom import ct_export
 
 FloatArray = NDArray[np.float64]
 
@@ -28,26 +28,14 @@ LANDMARKS_MM = {"left_chest": np.array([-20.0, 20.0, 90.0]),  # on the anterior 
 def grid_affine(shape: tuple[int, int, int], spacing_mm: tuple[float, float, float],
                 center_mm: FloatArray, rpy_rad: tuple[float, float, float] = (0.15, -0.1, 0.35),
                 flips: tuple[float, float, float] = (-1.0, -1.0, 1.0)) -> FloatArray:
-    """A (4, 4) voxel → RAS+ mm affine: axes rotated by ``rpy_rad``, each mirrored by
-    ``flips`` (``(-1, -1, 1)``: stored like an LPS DICOM series), centred on ``center_mm``."""
-    A = np.eye(4)
-    A[:3, :3] = tf.rpy_to_matrix(*rpy_rad) @ np.diag(np.asarray(flips) * spacing_mm)
-    A[:3, 3] = center_mm - A[:3, :3] @ ((np.asarray(shape) - 1) / 2.0)
-    return A
-
-
-def voxel_centers_mm(shape: tuple[int, int, int], affine: FloatArray) -> FloatArray:
-    """(I, J, K, 3) RAS+ mm of every voxel centre."""
-    i, j, k = (np.arange(n, dtype=np.float64) for n in shape)
-    cols = affine[:3, :3].T  # rows: the step of i, j, k in mm
-    return (affine[:3, 3] + i[:, None, None, None] * cols[0] + j[None, :, None, None] * cols[1]
-            + k[None, None, :, None] * cols[2])
+    """:func:`ct_export.grid_affine` with these tests' rotation by default."""
+    return ct_export.grid_affine(shape, spacing_mm, center_mm, rpy_rad=rpy_rad, flips=flips)
 
 
 def rasterise(inside: Callable[[FloatArray], NDArray[np.bool_]], shape: tuple[int, int, int],
               affine: FloatArray) -> NDArray[np.uint8]:
     """uint8 mask of the voxels whose centre ``inside`` (RAS+ mm, (N, 3) → (N,)) accepts."""
-    p = voxel_centers_mm(shape, affine).reshape(-1, 3)
+    p = ct_export.voxel_centers_mm(shape, affine).reshape(-1, 3)
     return inside(p).reshape(shape).astype(np.uint8)
 
 

@@ -28,7 +28,7 @@ def _offset_mm(tmp_path: Path, *overrides: str) -> np.ndarray:
     world = engine.rig.world
     assert report.registration is not None and world is not None
     off = liver_centroid_offset(report.registration, world.atlas(),
-                                world.organ_truth("liver").vertices)
+                                world.organ_truth("liver"))
     return 1e3 * off
 
 
