@@ -225,6 +225,20 @@ def check_realsense(data: dict[str, Any]) -> None:
     assert all(c["starts"] == 5 and 0 <= c["lost"] <= 5 for c in losses.values())
 
 
+def check_nifti_atlas(data: dict[str, Any]) -> None:
+    # --tiny: seed 0, both atlases up to the registration; the NIfTI atlas written from the
+    # world's generated one puts the liver where the generated atlas does (a solid's centroid
+    # does not depend on the meshing).
+    assert data["tiny"] and data["failures"] == []
+    world, nifti = data["runs"]
+    assert (world["atlas"], nifti["atlas"]) == ("world", "nifti")
+    for r in (world, nifti):
+        assert r["status"] == "partial" and r["error"] is None and r["seed"] == 0
+        assert 0.5 < r["fitness"] <= 1.0 and 0.9 < r["scale"] < 1.1
+    assert abs(world["scale"] - nifti["scale"]) < 1e-3
+    assert data["per_seed"][0]["liver_error_gap_mm"] < 1.0
+
+
 def check_controller(data: dict[str, Any]) -> None:
     # --tiny: 2 repeats, holds of 0.2 s; a free move, a touch-down and a hold recorded.
     assert data["identical"] is True  # the loop's torques are the plain law's, bit for bit
@@ -242,7 +256,7 @@ CHECKS: dict[str, Callable[[Any], None]] = {
     "end_to_end": check_end_to_end,
     "registration": check_registration, "sensors": check_sensors, "sim_step": check_sim_step,
     "kst": check_kst, "dynamixel": check_dynamixel, "igtl": check_igtl,
-    "realsense": check_realsense,
+    "realsense": check_realsense, "nifti_atlas": check_nifti_atlas,
 }
 
 
