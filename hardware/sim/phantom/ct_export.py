@@ -101,10 +101,10 @@ def write_ct_atlas(world: SimWorld, folder: str | Path, *,
     skin_ras_mm = atlas.skin.vertices @ R_RAS_SIM.T * 1e3
     lo, hi = skin_ras_mm.min(axis=0) - margin_mm, skin_ras_mm.max(axis=0) + margin_mm
     # 10 % more voxels than the box needs: the rotated grid still covers it
-    shape = tuple(int(n) for n in np.ceil(1.1 * (hi - lo) / np.asarray(spacing_mm)))
-    assert len(shape) == 3
-    affine = grid_affine(shape, spacing_mm, (lo + hi) / 2.0, rpy_rad=rpy_rad)  # type: ignore[arg-type]
-    centers_m = voxel_centers_mm(shape, affine).reshape(-1, 3) * 1e-3  # type: ignore[arg-type]
+    ni, nj, nk = (int(n) for n in np.ceil(1.1 * (hi - lo) / np.asarray(spacing_mm)))
+    shape = (ni, nj, nk)
+    affine = grid_affine(shape, spacing_mm, (lo + hi) / 2.0, rpy_rad=rpy_rad)
+    centers_m = voxel_centers_mm(shape, affine).reshape(-1, 3) * 1e-3
 
     # body: above the table and under the generic skin height field, in mannequin coordinates
     S_M_A = np.linalg.inv(S_A_M)
