@@ -189,7 +189,7 @@ def pixel_scale(cfg: HoughConfig, image: NDArray[np.uint8], valid: NDArray[np.bo
     else:
         blur = cfg.blur_sigma_mm / mm
         if cfg.blur_speckles is not None:
-            size = speckle_size_px(image, image > 0 if valid is None else valid,
+            size = speckle_size_px(image, valid,
                                    min_std_grey=MIN_SPECKLE_DB * 255.0 / cfg.dynamic_range_db)
             if size is not None:
                 speckle = float(np.sqrt(size[0] * size[1]))

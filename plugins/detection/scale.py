@@ -87,7 +87,7 @@ def _median_index(counts: NDArray[np.intp]) -> int:
     return int((value(total // 2 - 1) + value(total // 2)) / 2)
 
 
-def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_],
+def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_] | None,
                     patch_px: int = PATCH_PX,
                     min_std_grey: float = MIN_SPECKLE_DB * 255.0 / 50.0
                     ) -> tuple[float, float] | None:
@@ -101,13 +101,14 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_],
 
     Args:
         image: (H, W) grey levels.
-        valid: (H, W) pixels inside the imaged sector.
+        valid: (H, W) pixels inside the imaged sector; None: the non-zero pixels (tested
+            only where the measurement looks, not over the whole frame).
         patch_px: patch side, pixels (smaller for small images).
         min_std_grey: least standard deviation of speckle, grey levels.
     """
     h, w = image.shape
     n = int(min(patch_px, h, w))
-    coarse = valid[::4, ::4]
+    coarse = image[::4, ::4] > 0 if valid is None else valid[::4, ::4]
     rows = np.count_nonzero(coarse, axis=1)
     if not rows.any():
         return None
@@ -116,7 +117,7 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_],
     y0 = min(max(cy - n // 2, 0), h - n)
     x0 = min(max(cx - n // 2, 0), w - n)
     patch = image[y0:y0 + n, x0:x0 + n].astype(np.float32)
-    ok = valid[y0:y0 + n, x0:x0 + n]
+    ok = (patch > 0) if valid is None else valid[y0:y0 + n, x0:x0 + n]
     if ok.mean() < MIN_VALID_SHARE:
         return None
     # Remove the local mean (a box of half the patch): an organ edge or a lesion in the patch

@@ -14,7 +14,7 @@ import pytest
 
 import autobiopsy
 from autobiopsy.model import UltrasoundFrame
-from autobiopsy.plugins.detection import cht_cir
+from autobiopsy.plugins.detection import cht_cir, circle_pipeline
 from autobiopsy.plugins.detection.circle_pipeline import (
     HoughConfig,
     pixel_scale,
@@ -196,3 +196,70 @@ def test_work_per_frame_is_bounded(monkeypatch):
     calls.clear()
     autobiopsy.create("detector", "cht-cir", max_refined=12, max_edge_fraction=1.0).detect(frame)
     assert len(calls) > 2
+
+
+def _worst_case_images() -> list[np.ndarray]:
+    """Frames that maximise the detector's work: dense bright discs on noise, blob texture,
+    white noise, concentric rings, a checkerboard (as in ``benchmarks/detection.py``)."""
+    rng = np.random.default_rng(2)
+    yy, xx = np.mgrid[0:512, 0:512]
+    discs = rng.normal(100.0, 20.0, (512, 512))
+    for _ in range(60):
+        cx, cy, r = rng.uniform(0, 512), rng.uniform(0, 512), rng.uniform(10, 60)
+        discs[(xx - cx) ** 2 + (yy - cy) ** 2 < r * r] += 60.0
+    blobs = 128.0 + 120.0 * np.sign(cv2.GaussianBlur(rng.normal(0.0, 1.0, (512, 512)),
+                                                     (0, 0), 12.0))
+    noise = rng.uniform(1.0, 255.0, (512, 512))
+    rings = 128.0 + 100.0 * np.sin(np.hypot(xx - 256, yy - 200) / 6.0)
+    checker = np.where(((xx // 40) + (yy // 40)) % 2 == 0, 60.0, 200.0)
+    return [np.clip(a, 1, 255).astype(np.uint8) for a in (discs, blobs, noise, rings, checker)]
+
+
+def test_profiles_and_refits_per_frame_are_capped_on_worst_case_frames(monkeypatch):
+    """The work per frame is counted, not timed: on frames full of edges and circle-like
+    structures, the Hough step yields at most ``max_candidates`` circles, each gets one
+    best-radius profile, and at most ``max_refined`` of them are refitted, each with at most
+    four more profiles (its sector profile, the retest's best radius and two alternatives)
+    and a final local refit (one profile)."""
+    counts = {"profiles": 0, "refits": 0, "circles": 0}
+    real_profile, real_refit = cht_cir.radial_profile, cht_cir.refine_circle
+    real_hough = cht_cir.hough_circles
+    real_make = circle_pipeline.radial_profile
+
+    def profile(*a, **k):
+        counts["profiles"] += 1
+        return real_profile(*a, **k)
+
+    def make(*a, **k):
+        counts["profiles"] += 1
+        return real_make(*a, **k)
+
+    def refit(*a, **k):
+        counts["refits"] += 1
+        return real_refit(*a, **k)
+
+    def hough(*a, **k):
+        out = real_hough(*a, **k)
+        counts["circles"] = max(counts["circles"], len(out))
+        return out
+
+    monkeypatch.setattr(cht_cir, "radial_profile", profile)
+    monkeypatch.setattr(circle_pipeline, "radial_profile", make)
+    monkeypatch.setattr(cht_cir, "refine_circle", refit)
+    monkeypatch.setattr(cht_cir, "hough_circles", hough)
+    det = autobiopsy.create("detector", "cht-cir")
+    cfg = det.config
+    busiest = 0
+    for img in _worst_case_images():
+        counts.update(profiles=0, refits=0)
+        det.detect(UltrasoundFrame(image=img))
+        assert counts["profiles"] <= cfg.max_candidates + 5 * cfg.max_refined
+        assert counts["refits"] <= 2 * cfg.max_refined
+        busiest = max(busiest, counts["profiles"])
+    assert counts["circles"] <= cfg.max_candidates
+    assert busiest > cfg.max_candidates  # the frames do fill the candidate and refit slots
+    # and the caps are what holds the count: lifted, the same frames cost more
+    counts.update(profiles=0, refits=0)
+    autobiopsy.create("detector", "cht-cir", max_candidates=40, max_refined=20,
+                      max_edge_fraction=1.0).detect(UltrasoundFrame(image=_worst_case_images()[0]))
+    assert counts["profiles"] > cfg.max_candidates + 5 * cfg.max_refined
