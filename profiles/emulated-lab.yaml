@@ -3,10 +3,10 @@
 #   arm: kst-iiwa over the KST wire protocol (the KST server on a free loopback port),
 #   needle_driver: dynamixel-ings over Dynamixel Protocol 2.0 (the bus on a pseudo-terminal),
 #   ultrasound: plus-igtl over OpenIGTLink (a PLUS-like server streaming the simulated probe),
-#   camera: realsense playing a .db3 the world recorded of its simulated camera at the camera
-#     view (rendered when the world is built: a fixed capture, see docs/hardware.md).
+#   camera: realsense playing, for each capture, the .db3 the world renders of its simulated
+#     camera at the arm's current pose once the world stands still (see docs/hardware.md).
 # `world` as a device parameter means "what the world's emulator publishes" (addresses, the
-# set-point periods, the guide's IDs and mechanics, the recording). See docs/hardware.md,
+# set-point periods, the guide's IDs and mechanics, the camera's file). See docs/hardware.md,
 # "The emulated lab".
 extends: sim-impedance.yaml
 name: emulated-lab
@@ -16,13 +16,6 @@ world:
     errors: default
     phantom:
       center_xy_m: [0.66, 0.0]
-    realsense:
-      # workflow.camera_view (below, the same YAML node): the world records what the camera
-      # sees from there, so the two must not differ (tests/emulated_lab/test_world.py)
-      view: &camera_view     # sim-base's view: every marker whole, long side along the body
-        position_m: [0.66, 0.08, 0.55]
-        look_at_m: [0.66, 0.08, 0.0]
-        right_m: [0.0, 1.0, 0.0]
 devices:
   arm:
     plugin: kst-iiwa
@@ -48,11 +41,9 @@ devices:
   camera:
     plugin: realsense
     params:
-      source: world          # file:<the world's recording>, looped, no warm-up
+      source: world          # file:<the world's render>, opened afresh per capture, no warm-up
 stages:
   controller:
     plugin: impedance
     params:
       joint_speed_fraction: 0.1   # SmartServo caps joint speeds at 10 % of the limits
-workflow:
-  camera_view: *camera_view

@@ -9,7 +9,6 @@ from pydantic import Field, model_validator
 
 from autobiopsy.hardware.sim.config import SimCameraConfig, SimUltrasoundConfig, WorldConfig
 from autobiopsy.model import Config
-from autobiopsy.profiles.schema import CameraView
 
 
 class KstEmulatorConfig(Config):
@@ -75,21 +74,21 @@ class PlusEmulatorConfig(Config):
 
 
 class RealSenseRecordingConfig(Config):
-    """The ``.db3`` the world records of its simulated camera for ``camera: realsense``
+    """The emulated RealSense: the simulated camera at the arm's current pose, rendered into
+    the ``.db3`` that ``camera: realsense`` opens for each capture
     (:mod:`~autobiopsy.hardware.emulated_lab.camera_view`).
 
     Attributes:
-        view: where the ``camera_pose`` step puts the camera (restate the profile's
-            ``workflow.camera_view``); None: no recording (``camera: realsense`` cannot ask for
-            ``source: world``).
         camera: the simulated camera (intrinsics, range, lighting).
-        depth_scale_m: metres per z16 count in the recording (0.1 mm keeps the simulated
-            depth's precision).
+        depth_scale_m: metres per z16 count (the D435i's ``depth_units``: 1 mm by default,
+            settable down to 0.1 mm, which keeps the simulated depth's precision).
+        still_s: wall time the world must stand still before it is rendered, s (longer than
+            the pauses of a scan between two frames, so a scan does not render the camera).
     """
 
-    view: CameraView | None = None
     camera: SimCameraConfig = Field(default_factory=SimCameraConfig)
     depth_scale_m: float = Field(default=1e-4, gt=0, le=0.01)
+    still_s: float = Field(default=0.3, ge=0, le=5)
 
 
 class EmulatedLabConfig(WorldConfig):

@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,6 +200,8 @@ class EmulatedLab:
         self._debt_steps = 0.0
         self.steps = 0
         self._needle = world.needle_state()
+        #: called (under :attr:`lock`) whenever the world changed: a step or a guide move.
+        self.on_change: list[Callable[[], None]] = []
 
     @property
     def time_s(self) -> float:
@@ -215,6 +218,8 @@ class EmulatedLab:
             for _ in range(n):
                 self.robot.step()
             self.steps += n
+            if n:
+                self._changed()
 
     def move_guide(self, angle_rad: float, depth_m: float) -> None:
         """Put the simulated guide at ``angle_rad`` and ``depth_m`` (clipped to its travel)
@@ -226,7 +231,12 @@ class EmulatedLab:
         if (angle_rad, depth) != self._needle:
             with self.lock:
                 self.world.set_needle(angle_rad, depth)
+                self._changed()
             self._needle = (angle_rad, depth)
+
+    def _changed(self) -> None:
+        for callback in self.on_change:
+            callback()
 
 
 class KstLabBackend:

@@ -9,16 +9,16 @@ with an emulator for each of the four real adapters, all backed by this one worl
   :class:`~autobiopsy.hardware.igtl.emulator.IgtlImageServer` streaming the simulated probe,
   a frame rendered once the world stands still
   (:mod:`~autobiopsy.hardware.emulated_lab.probe`);
-- a ``.db3`` recording of the simulated camera (``camera: realsense``), rendered when the
-  world is built from the camera view the profile restates in ``realsense.view``
-  (:mod:`~autobiopsy.hardware.emulated_lab.camera_view`; a fixed capture).
+- the RealSense (``camera: realsense``): the simulated camera at the arm's current pose,
+  rendered once the world stands still into a one-frameset ``.db3`` that the adapter opens
+  afresh for each capture (:mod:`~autobiopsy.hardware.emulated_lab.camera_view`).
 
 The addresses are published through :meth:`EmulatedLabWorld.device_params`; a profile asks
 for them with ``host: world`` (arm, ultrasound), ``port: world`` (guide) and ``source: world``
 (camera). With them the world also publishes what the emulated hardware fixes and the adapter
 must agree with: the arm's set-point periods (the KST emulator's virtual clock charges each
 set-point one of them), the guide's IDs, gear ratio, lead and the angle at its lower stop, the
-IMAGE device name, and the recording's looped playback.
+IMAGE device name, and the camera's file opened afresh per capture.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from autobiopsy.hardware.dynamixel.emulator import DxlBusEmulator, ServoSpec
-from autobiopsy.hardware.emulated_lab.camera_view import record_camera_view
+from autobiopsy.hardware.emulated_lab.camera_view import LabCameraFrames
 from autobiopsy.hardware.emulated_lab.config import (
     EmulatedLabConfig,
     GuideConfig,
@@ -75,6 +75,7 @@ class EmulatedLabWorld(SimWorld):
         self.bus: DxlBusEmulator | None = None
         self.plus: IgtlImageServer | None = None
         self.probe_frames: LabProbeFrames | None = None
+        self.camera_frames: LabCameraFrames | None = None
         self.recording: Path | None = None
         self._tmp: Path | None = None
         g = cfg.guide
@@ -86,13 +87,15 @@ class EmulatedLabWorld(SimWorld):
             angle_start_rad=max(g.angle_start_rad, guide_geom.angle_min_rad),
             max_depth_m=guide_geom.max_depth_m)
         try:
-            rs = cfg.realsense
-            if rs.view is not None:  # rendered ahead, in a copy of this world (no GUI)
-                self._tmp = Path(tempfile.mkdtemp(prefix="autobiopsy-emulated-lab-"))
-                self.recording = record_camera_view(
-                    cfg.model_copy(update={"gui": False}), self.seed, rs.view,
-                    self._tmp / "camera.db3", rs.camera, rs.depth_scale_m)
             self.lab = EmulatedLab(self, self.mechanics)
+            rs = cfg.realsense
+            self._tmp = Path(tempfile.mkdtemp(prefix="autobiopsy-emulated-lab-"))
+            self.recording = self._tmp / "camera.db3"
+            self.camera_frames = LabCameraFrames(self, self.lab.lock, self.recording,
+                                                 rs.camera, rs.depth_scale_m,
+                                                 still_s=rs.still_s)
+            self.lab.on_change.append(self.camera_frames.changed)
+            self.camera_frames.start()
             self.kst = KstEmulator(
                 cfg.kst.host, 0, command_period_s=cfg.kst.servo_period_s,
                 impedance_command_period_s=cfg.kst.impedance_period_s,
@@ -125,8 +128,8 @@ class EmulatedLabWorld(SimWorld):
     def device_params(self, kind: str, plugin: str) -> dict[str, Any]:
         """The KST server's address and periods for ``arm: kst-iiwa``; the bus's pty, IDs
         and mechanics for ``needle_driver: dynamixel-ings``; the PLUS server's address and
-        device for ``ultrasound: plus-igtl``; the recording (played in a loop, no warm-up)
-        for ``camera: realsense``; nothing for other slots."""
+        device for ``ultrasound: plus-igtl``; the camera's file (opened afresh for each
+        capture, no warm-up) for ``camera: realsense``; nothing for other slots."""
         cfg = self.config
         if kind == "arm" and plugin == "kst-iiwa" and self.kst is not None:
             host, port = self.kst.address
@@ -141,7 +144,7 @@ class EmulatedLabWorld(SimWorld):
         if kind == "ultrasound" and plugin == "plus-igtl" and self.plus is not None:
             return {"host": cfg.plus.host, "port": self.plus.port, "device": cfg.plus.device}
         if kind == "camera" and plugin == "realsense" and self.recording is not None:
-            return {"source": f"file:{self.recording}", "repeat": True, "warmup_frames": 0}
+            return {"source": f"file:{self.recording}", "reopen": True, "warmup_frames": 0}
         return {}
 
     def describe(self) -> dict[str, str]:
@@ -158,7 +161,7 @@ class EmulatedLabWorld(SimWorld):
         if self.plus is not None:
             with contextlib.suppress(Exception):
                 self.plus.stop()
-        for emu in (self.kst, self.bus, self.probe_frames):
+        for emu in (self.kst, self.bus, self.probe_frames, self.camera_frames):
             if emu is not None:
                 with contextlib.suppress(Exception):
                     emu.close()

@@ -5,7 +5,10 @@ first RealSense on USB), ``source: serial:NNNN`` (that one) or ``source: file:PA
 recording, played back through ``rs.config.enable_device_from_file`` in non-real-time mode, so
 no frame is dropped however slowly the run consumes them). Everything after
 ``rs.config`` — stream profiles, intrinsics, depth scale, warm-up, alignment, point cloud,
-timeouts — is the same code for both.
+timeouts — is the same code for both. With ``reopen: true`` every capture starts the pipeline
+afresh (a recording then plays from its start, as the file is at that moment: a service that
+writes one recording per shot, such as the emulated lab's camera; a missing file is waited
+for up to ``timeout_s``).
 
 Connect: find the device (none, or not the serial asked for: :class:`DeviceDisconnected`
 naming what was looked for and what was found; a missing recording: the same, naming the
@@ -76,6 +79,10 @@ class RealSenseConfig(Config):
             for auto-exposure — and 0 from a recording).
         timeout_s: longest wait for one frameset holding depth and colour, seconds.
         repeat: loop a recording (otherwise the capture after its last frameset raises).
+        reopen: start the pipeline afresh for every capture (after ``close()`` and
+            ``connect()`` semantics: warm-up again); a ``file:`` recording is then read as it
+            is at each capture, and one that does not exist yet is waited for up to
+            ``timeout_s``.
         min_depth_m, max_depth_m: depth outside this range counts as missing, metres
             (D435i: about 0.28 m minimum at 640 × 480).
     """
@@ -87,6 +94,7 @@ class RealSenseConfig(Config):
     warmup_frames: int | None = Field(default=None, ge=0, le=300)
     timeout_s: float = Field(default=5.0, gt=0, le=60)
     repeat: bool = False
+    reopen: bool = False
     min_depth_m: float = Field(default=0.0, ge=0, le=10)
     max_depth_m: float = Field(default=10.0, gt=0, le=65)
 
@@ -167,6 +175,9 @@ class RealSenseCamera(DepthCamera):
         rs_config = rs.config()
         recording = cfg.recording
         if recording is not None:
+            deadline = time.monotonic() + cfg.timeout_s
+            while cfg.reopen and not recording.is_file() and time.monotonic() < deadline:
+                time.sleep(0.01)  # being written: see RealSenseConfig.reopen
             if not recording.is_file():
                 raise DeviceDisconnected(f"no recording at {recording.resolve()} (source "
                                          f"{cfg.source!r})", device=self.name)
@@ -432,6 +443,11 @@ class RealSenseCamera(DepthCamera):
     def capture(self) -> RGBDCapture:
         """One capture: depth aligned to colour, the cloud in C (metres) with colours."""
         self._require_connected()
+        if self.config.reopen:
+            captures = self.captures
+            self._close()
+            self._connect()
+            self.captures = captures
         frames = self._frameset()
         if self._needs_align:
             frames = self._align.process(frames)

@@ -12,7 +12,6 @@ from autobiopsy.components import Registry
 from autobiopsy.context import BuildContext
 from autobiopsy.engine.rig import build_rig
 from autobiopsy.errors import ConfigError
-from autobiopsy.hardware.emulated_lab.camera_view import view_flange_pose
 from autobiopsy.hardware.emulated_lab.probe import LabProbeFrames
 from autobiopsy.hardware.emulated_lab.twin import KstTwinArm, KstTwinConfig
 from autobiopsy.hardware.emulated_lab.world import EmulatedLabWorld
@@ -21,10 +20,8 @@ from autobiopsy.hardware.kst.arm import KstArm
 from autobiopsy.hardware.realsense.camera import RealSenseCamera
 from autobiopsy.hardware.sim.camera import SimDepthCamera
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
-from autobiopsy.kinematics import RobotModel
 from autobiopsy.preflight.bringup import check_devices
 from autobiopsy.profiles import load_profile
-from autobiopsy.transforms import look_at
 
 ROOT = Path(__file__).resolve().parents[2]
 PROFILE = ROOT / "profiles" / "emulated-lab.yaml"
@@ -55,8 +52,7 @@ def test_the_profile_points_the_real_adapters_at_the_worlds_emulators(rig):
     assert (arm.config.host, arm.config.port) == world.kst.address
     assert needle.config.port == world.bus.port
     assert (us.config.host, us.config.port) == (world.plus.host, world.plus.port)
-    assert camera.config.recording == world.recording and world.recording.is_file()
-    assert camera.config.repeat
+    assert camera.config.recording == world.recording and camera.config.reopen
 
 
 def test_bring_up_reports_all_four_real_adapters_on_their_emulators():
@@ -72,29 +68,9 @@ def test_bring_up_reports_all_four_real_adapters_on_their_emulators():
     assert reports["ultrasound"].describe["device"] == "Image_Reference"
 
 
-def test_the_worlds_recording_is_taken_from_the_profiles_camera_view():
-    profile = load_profile(PROFILE)
-    assert profile.world.params["realsense"]["view"] == profile.workflow.camera_view.model_dump(
-        mode="json")
-
-
-def test_the_recording_is_what_the_simulated_camera_sees_at_the_camera_view(rig):
-    world, camera = rig.world, rig.one("camera")
-    view = world.config.realsense.view
-    home = np.asarray(world.config.home_q, dtype=float)
-    np.testing.assert_array_equal(world.joint_states()[0], home)  # the rig's arm untouched
-    camera.connect()
-    try:
-        played = camera.capture()
-    finally:
-        camera.close()
-    # the simulated camera at the flange pose the camera_pose step asks for
-    model = RobotModel(world.description)
-    q = model.ik(view_flange_pose(world, view), q0=home)
-    T_B_C = np.asarray(model.fk(q)) @ world.tool.T_E_C.matrix
-    np.testing.assert_allclose(T_B_C, look_at(view.position_m, view.look_at_m, view.right_m),
-                               atol=1e-5)
-    # in a world like the rig's (the rig's own is not moved: that would draw force noise)
+def _sim_capture_at(world: SimWorld, q: np.ndarray):
+    """What `camera: pybullet`'s first capture shows with the arm at ``q``, in a world like
+    ``world`` (the rig's own is not moved: that would draw force noise)."""
     with SimWorld(world.config.model_copy(update={"gui": False}), seed=world.seed) as other:
         sim = SimDepthCamera(world.config.realsense.camera, BuildContext(slot="camera",
                                                                          world=other))
@@ -102,10 +78,32 @@ def test_the_recording_is_what_the_simulated_camera_sees_at_the_camera_view(rig)
         sim.connect()
         direct = sim.capture()
         sim.close()
-    np.testing.assert_array_equal(played.rgb, direct.rgb)
+    return direct
+
+
+def test_the_realsense_shows_what_the_simulated_camera_sees_from_where_the_arm_is(rig):
+    world, camera, arm = rig.world, rig.one("camera"), rig.one("arm")
+    camera.connect()
+    try:
+        first = camera.capture()
+        np.testing.assert_array_equal(world.joint_states()[0], world.config.home_q)
+        home = _sim_capture_at(world, world.joint_states()[0])
+        # the arm moves over the KST wire: the next capture is of where it is now
+        arm.connect()
+        q0 = arm.state().q
+        for k in range(SETPOINTS):
+            arm.servo_joint_positions(ramp(q0, k))
+        arm.stop()
+        q = world.joint_states()[0]
+        moved = camera.capture()
+    finally:
+        camera.close()
     step = world.config.realsense.depth_scale_m
-    assert np.abs(played.depth - direct.depth).max() <= step / 2 + 1e-6
-    np.testing.assert_allclose(played.intrinsics, direct.intrinsics, atol=1e-4)
+    for played, direct in ((first, home), (moved, _sim_capture_at(world, q))):
+        np.testing.assert_array_equal(played.rgb, direct.rgb)
+        assert np.abs(played.depth - direct.depth).max() <= step / 2 + 1e-6
+        np.testing.assert_allclose(played.intrinsics, direct.intrinsics, atol=1e-4)
+    assert np.abs(moved.depth - first.depth).max() > 0.01  # it did see the move
 
 
 def test_probe_frames_are_rendered_once_the_world_stands_still(rig):
