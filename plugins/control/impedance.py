@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.linalg import _umath_linalg as _la
 from numpy.typing import NDArray
 
 from autobiopsy.context import BuildContext
@@ -57,6 +58,34 @@ __all__ = ["ImpedanceConfig", "ImpedanceController"]
 _DAMPING_BOUND = 0.5
 
 
+# The damping's LAPACK calls (every ``inertia_update_s``) go straight to the gufuncs behind
+# numpy.linalg.inv/solve/eigh: the same routines on the same arrays, so the same results bit
+# for bit, without the ~5-10 µs of argument checks and error-state set-up per call around
+# them. They run under one ``np.errstate(all="ignore")`` per refresh instead of one each,
+# so a singular or non-converging case returns NaN instead of raising LinAlgError: checked on
+# the results, and raised the same way.
+def _finite(a: FloatArray, what: str) -> FloatArray:
+    if not np.isfinite(a).all():
+        raise np.linalg.LinAlgError(f"{what}: singular matrix or no convergence")
+    return a
+
+
+def _inv(a: FloatArray) -> FloatArray:
+    """``numpy.linalg.inv`` of a float64 square matrix."""
+    return _finite(_la.inv(a, signature="d->d"), "inv")
+
+
+def _solve(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``numpy.linalg.solve(a, b)`` for float64 ``a`` (n, n) and ``b`` (n, k)."""
+    return _finite(_la.solve(a, b, signature="dd->d"), "solve")
+
+
+def _eigh(a: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``numpy.linalg.eigh(a)`` (lower triangle) of a float64 symmetric matrix: (w, V)."""
+    w, V = _la.eigh_lo(a, signature="d->dd")
+    return _finite(w, "eigh"), V
+
+
 class ImpedanceController(KinematicController):
     """Cartesian impedance control of the probe with a contact-force loop."""
 
@@ -73,6 +102,8 @@ class ImpedanceController(KinematicController):
         self._kn = c.stiffness_null
         self._dn = 2.0 * math.sqrt(c.stiffness_null)
         self._reg6 = 1e-4 * np.eye(6)  # regularises J Jᵀ near singularities
+        self._reg6_lam = 1e-3 * np.eye(6)  # regularises Λ⁻¹ = J M⁻¹ Jᵀ
+        self._ks_row, self._ks_col = self._K_sqrt[None, :], self._K_sqrt[:, None]
         self._ik = IkOptions(limit_margin_rad=c.ik_limit_margin_rad)
         # Motion state carried from one move to the next (a sweep is a chain of moves).
         self._base_q: FloatArray | None = None  # joints of the unshifted set-point
@@ -316,12 +347,11 @@ class ImpedanceController(KinematicController):
         dependent) apparent mass and inertia — a light wrist gets little rotational damping.
         Capped so no joint's share exceeds half the explicit-integration bound
         (b_j·dt ≤ M_jj / 2) at the control period ``dt``."""
-        lam_inv = J @ np.linalg.solve(M, J.T) + 1e-3 * np.eye(6)
-        lam = np.linalg.inv(lam_inv)
-        w, V = np.linalg.eigh(0.5 * (lam + lam.T))
+        with np.errstate(all="ignore"):
+            lam = _inv(J @ _solve(M, J.T) + self._reg6_lam)
+            w, V = _eigh(0.5 * (lam + lam.T))
         lam_sqrt = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
-        ks = self._K_sqrt
-        D = self.config.damping_ratio * (lam_sqrt * ks[None, :] + ks[:, None] * lam_sqrt)
+        D = self.config.damping_ratio * (lam_sqrt * self._ks_row + self._ks_col * lam_sqrt)
         b = np.einsum("ij,ik,kj->j", J, D, J)  # diagonal of Jᵀ D J
         worst = float(np.max(b * dt / M.diagonal()))
         if worst > _DAMPING_BOUND:
@@ -403,7 +433,8 @@ class _Loop:
         ctl._D_age += self.dt
         if ctl._D_age >= self.inertia_update_s:
             ctl._D = ctl.damping_matrix(J, M, self.dt)
-            ctl._W = np.asarray(np.linalg.inv(J @ J.T + ctl._reg6), dtype=np.float64)
+            with np.errstate(all="ignore"):
+                ctl._W = _inv(J @ J.T + ctl._reg6)
             ctl._D_age = 0.0
         dq_rel = dq if dq_ref is None else dq - dq_ref
         tau = J.T @ (ctl._K * e - ctl._D @ (J @ dq_rel))

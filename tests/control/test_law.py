@@ -12,8 +12,8 @@ import pytest
 from autobiopsy import transforms as tf
 from autobiopsy.context import BuildContext
 from autobiopsy.hardware.sim.arm import SimArm, SimArmConfig
-from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 from autobiopsy.hardware.sim.needle import SimNeedleConfig, make_needle_driver
+from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 from autobiopsy.model import Pose
 from autobiopsy.plugins.control import impedance
 from autobiopsy.plugins.control.impedance import ImpedanceConfig, ImpedanceController
@@ -119,3 +119,34 @@ def test_a_holder_holds_the_needle_move_as_a_hold_per_wait_does(kind):
     assert calls[0] > 100  # hundreds of 10 ms waits
     for a, b in zip(by_holds, by_holder, strict=True):
         assert np.array_equal(a, b)
+
+
+def _damping_by_numpy_linalg(ctl: ImpedanceController, J, M, dt):
+    """The damping as written with numpy.linalg (before its LAPACK calls went direct)."""
+    lam = np.linalg.inv(J @ np.linalg.solve(M, J.T) + 1e-3 * np.eye(6))
+    w, V = np.linalg.eigh(0.5 * (lam + lam.T))
+    lam_sqrt = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
+    ks = ctl._K_sqrt
+    D = ctl.config.damping_ratio * (lam_sqrt * ks[None, :] + ks[:, None] * lam_sqrt)
+    worst = float(np.max(np.einsum("ij,ik,kj->j", J, D, J) * dt / M.diagonal()))
+    return D * (0.5 / worst) if worst > 0.5 else D
+
+
+def test_the_damping_is_numpy_linalgs_bit_for_bit_and_raises_as_it_does(rig):
+    _, arm, ctx = rig
+    ctl = ImpedanceController(ImpedanceConfig(), ctx)
+    robot, off = ctl.robot(arm), ctl.tool_offset(arm)
+    rng = np.random.default_rng(0)
+    capped = 0
+    for _ in range(40):
+        q = rng.uniform(robot.q_min, robot.q_max)
+        terms = robot.update(q, np.zeros(7), off)
+        for dt in (0.001, 0.02):  # at 20 ms the integration cap scales D down
+            D = ctl.damping_matrix(terms.jacobian, terms.mass, dt)
+            ref = _damping_by_numpy_linalg(ctl, terms.jacobian, terms.mass, dt)
+            assert np.array_equal(D, ref)
+            capped += not np.array_equal(D, _damping_by_numpy_linalg(ctl, terms.jacobian,
+                                                                     terms.mass, 1e-9))
+    assert capped > 10
+    with pytest.raises(np.linalg.LinAlgError):
+        ctl.damping_matrix(terms.jacobian, np.zeros((7, 7)), 0.001)
