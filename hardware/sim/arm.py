@@ -99,9 +99,10 @@ class _Sample:
 
         - dtypes and shapes: ``q``, ``dq``, ``tau`` (7,), ``wrench`` (6,) and ``T_B_E`` (4, 4)
           are float64 arrays built by :meth:`SimArm._sample` (asserted below, cheaply);
-        - the arrays are this sample's own (fresh copies of the world's caches, or new
-          arrays), so making them read-only in place gives what ``ArraySpec`` gives, a
-          read-only array no one else writes;
+        - the arrays are this step's: new arrays, or the world's reads of this step, which
+          it never writes into and replaces at the next step (``SimWorld.joint_arrays``,
+          ``SimWorld._flange``), so making them read-only in place gives what ``ArraySpec``
+          gives, a read-only array no one writes;
         - ``T_B_E``'s rotation is PyBullet's ``getMatrixFromQuaternion``, which scales by
           ``2/|q|²`` and so is a proper rotation for any quaternion (to rounding, ~1e-16,
           far inside ``Pose``'s 1e-6), with the last row written as ``0, 0, 0, 1``;
@@ -288,10 +289,12 @@ class SimArm(Arm):
     def _sample(self) -> _Sample:
         """The state at the current time, with the probe tip (nominal tool) in B."""
         world = self.world
-        q, dq, tau = world.joint_states()
+        # this step's arrays, not copies: nothing writes into them (the world reads new ones
+        # every step) and the record makes them read-only
+        q, dq, tau = world.joint_arrays()
         if world.arm_mode == "torque":
             tau = self._last_tau.copy()
-        T_B_E = world.flange_pose_true()
+        T_B_E = world._flange()[0]
         contact = world.contact_state()
         tip = T_B_E[:3] @ self._limits(world).t_E_U
         fx, fy, fz = contact.measured_force_b.tolist()

@@ -165,6 +165,11 @@ class TissueContact:
         self._to_grid[:, 4:6] = self._lookup.grid_map
         self._noise_buf = np.zeros((0, 3))
         self._noise_i = 0
+        # how far (grid nodes) a face sample can be from the face centre in the skin grid,
+        # plus one node for rounding: the grid map is a rotation scaled by 1/d, and a sample's
+        # offset from the centre projects onto the xy plane no longer than it is
+        self._reach = float(np.sqrt(np.vecdot(self._samples_u, self._samples_u)).max()
+                            / self._lookup.d + 1.0)
         self._k_i = cfg.stiffness_n_per_m / self._n
         self._d_i = cfg.damping_n_s_per_m / self._n
         self.state: ContactState = _empty_state()
@@ -198,7 +203,9 @@ class TissueContact:
         X7 = self._samples_h @ (T.T @ self._to_grid)  # (n + 1, 7)
         np.multiply(X7[:, 4], X7[:, 5], out=X7[:, 6])
         X = X7[:, :4]  # sample points in B, 1
-        V = self._lookup.at_features(X7[:, 3:])  # (n + 1, 3): m_x, m_y, skin z
+        fa, fb = X7[-1, 4:6].tolist()  # the face centre's place in the skin grid
+        # (n + 1, 3): m_x, m_y, skin z (the clamp into the grid skipped where it is a no-op)
+        V = self._lookup.at_features(X7[:, 3:], self._lookup.inside(fa, fb, self._reach))
         e = V[:, 2] - X[:, 2]
         V[:, 2] = 1.0  # now the unnormalised normals m
         s = np.vecdot(V, V) ** -0.5
@@ -215,11 +222,13 @@ class TissueContact:
             return self.state
         m = V[:-1]
         s = s[:-1]
-        vx, vy, vz = np.asarray(velocity_b, dtype=float).tolist()
-        if angular_velocity_b is not None:
-            wx, wy, wz = np.asarray(angular_velocity_b, dtype=float).tolist()
-        else:
+        vx, vy, vz = (velocity_b if type(velocity_b) is tuple
+                      else np.asarray(velocity_b, dtype=float).tolist())
+        if angular_velocity_b is None:
             wx = wy = wz = 0.0
+        else:
+            wx, wy, wz = (angular_velocity_b if type(angular_velocity_b) is tuple
+                          else np.asarray(angular_velocity_b, dtype=float).tolist())
         # sample velocities v + ω × (p − t) = X · [[skew(ω)ᵀ], [v − ω × t]]
         tx, ty, tz = T[:3, 3].tolist()
         M = np.array(((0.0, wz, -wy), (-wz, 0.0, wx), (wy, -wx, 0.0),

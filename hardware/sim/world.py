@@ -132,6 +132,7 @@ class SimWorld(World):
         self._state_gen = 0
         self._flange_cache: tuple[int, FloatArray, _Vec3, _Vec3, _Vec3] | None = None
         self._joint_cache: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
+        self._probe_cache: tuple[int, FloatArray] | None = None  # true T_B_U of the contact
         self._last_position_cmd: tuple[bytes, bytes] | None = None
         self.tool_true = self._true_tool()
         self._T_E_U_true = self.tool_true.T_E_U.matrix
@@ -267,6 +268,13 @@ class SimWorld(World):
     def joint_states(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Arm joint positions (rad), velocities (rad/s) and applied motor torques (N·m)
         (fresh arrays; PyBullet is asked once per step)."""
+        q, dq, tau = self.joint_arrays()
+        return q.copy(), dq.copy(), tau.copy()
+
+    def joint_arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`joint_states` without the copies, for the simulated arm's 1 kHz state: the
+        arrays are this step's (each step reads new ones) and the caller must not write into
+        them (the arm makes them read-only in its record)."""
         cache = self._joint_cache
         if cache is None or cache[0] != self._state_gen:
             states = p.getJointStates(self.robot_id, self.arm_joints,
@@ -274,7 +282,7 @@ class SimWorld(World):
             pos, vel, _, tau = zip(*states, strict=True)
             cache = (self._state_gen, np.array(pos), np.array(vel), np.array(tau))
             self._joint_cache = cache
-        return cache[1].copy(), cache[2].copy(), cache[3].copy()
+        return cache[1], cache[2], cache[3]
 
     def command_positions(self, q: FloatArray, max_torque: FloatArray | None = None) -> None:
         """Drive the arm's joints towards ``q`` (rad) with PyBullet's position servo, its
@@ -370,6 +378,7 @@ class SimWorld(World):
     def _update_contact(self) -> ContactState:
         T_B_E, (ex, ey, ez), (vx, vy, vz), w = self._flange()
         T_B_U = T_B_E @ self._T_E_U_true
+        self._probe_cache = (self._state_gen, T_B_U)
         if self.probe_history is not None:  # for the ultrasound's latency
             self.probe_history.append(self.time_s, T_B_U)
         ux, uy, uz = T_B_U[:3, 3].tolist()
@@ -383,7 +392,8 @@ class SimWorld(World):
         state at the new pose."""
         self._check_open()
         t0 = time.perf_counter()
-        c = self.client
+        c, robot, link, world_frame = self.client, self.robot_id, self.probe_link, p.WORLD_FRAME
+        needle = self.needle_forces
         st = self.contact.state
         for _ in range(n):
             if st.in_contact:
@@ -392,13 +402,13 @@ class SimWorld(World):
                 else:
                     force_w = self.T_W_B[:3, :3] @ st.force_b
                     point_w = tf.apply(self.T_W_B, st.point_b)
-                p.applyExternalForce(self.robot_id, self.probe_link, force_w.tolist(),
-                                     point_w.tolist(), p.WORLD_FRAME, physicsClientId=c)
-            if self.needle_forces.load is not None:
+                p.applyExternalForce(robot, link, force_w.tolist(), point_w.tolist(),
+                                     world_frame, physicsClientId=c)
+            if needle.load is not None:
                 self._apply_needle_reaction()
             p.stepSimulation(physicsClientId=c)
             self._steps += 1
-            self._changed()
+            self._state_gen += 1  # self._changed(), inline
             self.time_s = self._steps * self.dt
             st = self._update_contact()
         self._step_wall_s += time.perf_counter() - t0
@@ -412,7 +422,9 @@ class SimWorld(World):
         if pf is None:
             return None
         f_u, p_u = pf
-        T = self._flange()[0] @ self._T_E_U_true
+        cache = self._probe_cache  # the contact's T_B_U of this step, else the same product
+        T = (cache[1] if cache is not None and cache[0] == self._state_gen
+             else self._flange()[0] @ self._T_E_U_true)
         return T[:3, :3] @ f_u, T[:3, :3] @ p_u + T[:3, 3]
 
     def _apply_needle_reaction(self) -> None:

@@ -211,6 +211,7 @@ def test_servo_record_is_the_validated_record(world: SimWorld) -> None:
     assert not np.shares_memory(st.q, arm.servo_joint_positions(arm.description.home_q).q)
     sample = arm._sample()
     assert sample._trusted()  # the fast path is the one taken
+    sample.dq = sample.dq.copy()  # (this step's arrays are read-only now)
     sample.dq[3] = np.nan
     assert not sample._trusted()
     with pytest.raises(ValidationError, match="NaN"):

@@ -67,6 +67,27 @@ def test_skin_lookup_masks_points_off_a_grid_whose_border_is_not_the_table() -> 
     assert np.allclose(outside, (0.0, 0.0, 0.2))
 
 
+def test_skin_lookup_inside_skips_only_a_no_op_clamp() -> None:
+    """``at_features(F, inside=True)`` (the contact's path when the face lies within the grid)
+    gives the clamped lookup's values bit for bit where ``inside`` says so, and ``inside``
+    refuses a reach that crosses a border."""
+    ph = Phantom(PhantomConfig(yaw_rad=0.5), seed=3)
+    look = ph.skin_lookup
+    rng = np.random.default_rng(1)
+    xy = rng.uniform([-0.1, -0.7], [1.2, 0.7], (4000, 2))
+    F = look.features(xy)
+    reach = 3.0
+    ok = np.array([look.inside(fa, fb, reach) for fa, fb in F[:, 1:3].tolist()])
+    assert 100 < ok.sum() < len(ok) - 100  # both kinds drawn
+    fast = look.at_features(F[ok], inside=True)
+    assert fast.tobytes() == look.at_features(F[ok]).tobytes()
+    f = F[ok][:, 1:3]
+    assert f.min() >= reach and (f.max(axis=0) <= np.array([look.na, look.nb]) - 1 - reach).all()
+    lo = F[~ok][:, 1:3]
+    hi = np.array([look.na, look.nb]) - 1.0
+    assert ((lo < reach) | (lo + reach > hi)).any(axis=1).all()
+
+
 def test_skin_grid_follows_the_analytic_surface() -> None:
     ph = Phantom(PhantomConfig(yaw_rad=0.4), seed=5)
     body = ph._body
@@ -135,7 +156,9 @@ def test_contact_step_is_the_penalty_of_the_docstring() -> None:
         R = tf.from_axis_angle(tilt, rng.uniform(0.0, 0.35))[:3, :3] @ R
         T = tf.make(R, [c[0], c[1], h[0] + rng.uniform(-0.012, 0.004)])
         v, w = rng.normal(0, 0.03, 3), rng.normal(0, 0.5, 3)
+        as_floats = tc.step(T, tuple(v.tolist()), 1e-3, angular_velocity_b=tuple(w.tolist()))
         st = tc.step(T, v, 1e-3, angular_velocity_b=w)
+        assert as_floats.force_b.tobytes() == st.force_b.tobytes()  # tuples: the same state
         force, point, mean_delta, centre, touching = _reference_contact(
             ph, cfg, tc.probe.footprint_m, T, v, w)
         assert st.indentation_m == pytest.approx(centre, abs=1e-12)

@@ -90,6 +90,7 @@ class SkinLookup:
         self.grid_map[3] = f0
         self._zero = np.zeros(2)
         self._hi = np.array([na - 1.0, nb - 1.0])
+        self._hi_a, self._hi_b = na - 1.0, nb - 1.0
         self._stride = np.array([1, na], dtype=np.intp)
         self._table_z = float(table_height_m)
         border = np.concatenate([table[:na], table[-na:], table[::na], table[na - 1::na]])
@@ -118,9 +119,21 @@ class SkinLookup:
             return k, None
         return k, (F[:, 1:3] != fc).any(axis=1)
 
-    def at_features(self, F: FloatArray) -> FloatArray:
+    def inside(self, fa: float, fb: float, reach: float) -> bool:
+        """Whether every point within ``reach`` (node units) of the fractional grid position
+        ``(fa, fb)`` lies in the grid (0 ≤ f_a ≤ na − 1, 0 ≤ f_b ≤ nb − 1), where clamping
+        to the grid changes nothing."""
+        return (fa >= reach and fb >= reach and fa + reach <= self._hi_a
+                and fb + reach <= self._hi_b)
+
+    def at_features(self, F: FloatArray, inside: bool = False) -> FloatArray:
         """``[m_x, m_y, z]`` (N, 3) from the features ``F`` (N, 4) ``[1, f_a, f_b, f_a·f_b]``
-        of the query points (any strides)."""
+        of the query points (any strides). ``inside``: the caller knows every row lies in
+        the grid (:meth:`inside`), so the clamp into it and the border test, no-ops then,
+        are skipped (the same values, two numpy calls fewer for the 1 kHz contact)."""
+        if inside:
+            return np.vecmat(F, self._cells.take(F[:, 1:3].astype(np.intp) @ self._stride,
+                                                 axis=0))
         k, out = self._cell(F)
         v = np.vecmat(F, self._cells.take(k, axis=0))
         if out is not None and out.any():
