@@ -37,7 +37,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -57,10 +57,12 @@ FloatArray = NDArray[np.float64]
 __all__ = [
     "PAPER_BETA0",
     "PAPER_BETA1",
+    "BentNeedles",
     "GuideCalibrator",
     "GuideConfig",
     "GuideSweepFit",
     "NeedleLine",
+    "bent_needle_angles",
     "entry_pixel",
     "find_needle_line",
     "fit_guide",
@@ -92,6 +94,15 @@ class GuideConfig(Config):
         max_angle_error_rad: largest difference between the predicted and the found needle
             direction.
         min_pixels: fewest bright needle pixels for a frame to count.
+        surface_depth_m: how deep the probe face sits below the surface of the medium the
+            needle enters (water, agar, skin), where its bend begins; the needle's angle is
+            taken there (:func:`bent_needle_angles`). Default: the 5 mm of ``probe_point_m``.
+        fit_bend: fit the sweep's needle bend and take each needle's angle where it enters
+            (:func:`bent_needle_angles`), instead of the straight fits' directions (right in
+            water only). Off by default: on frames rendered of a bent needle in a slab it
+            takes the error from up to 1.1° to under 0.3°, but on the simulated rig the
+            images show about twice the needle's true curvature and it over-corrects
+            (docs/calibration.md).
     """
 
     probe_point_m: tuple[float, float, float] = (0.64, 0.063, 0.186)
@@ -105,6 +116,8 @@ class GuideConfig(Config):
     fit_length_px: float = Field(default=120.0, gt=10.0, le=1000.0)
     max_angle_error_rad: float = Field(default=0.06, gt=0.0, le=0.5)
     min_pixels: int = Field(default=40, ge=5)
+    surface_depth_m: float = Field(default=0.005, ge=0.0, le=0.05)
+    fit_bend: bool = False
 
     @model_validator(mode="after")
     def _sweep(self) -> GuideConfig:
@@ -128,6 +141,8 @@ class NeedleLine:
         point: (2,) origin of the line frame (x, y); direction: (2,) unit direction, +y.
         coefficients: (a, b, c) of the across-offset; t_range: the (first, last) t seen.
         samples: how many centre-line samples were fitted; rms_px: their RMS residual.
+        centre_px: (N, 2) the centre-line samples themselves (x, y pixels, from the entry
+            side), for :func:`bent_needle_angles`; empty if not kept.
     """
 
     point: FloatArray
@@ -136,6 +151,7 @@ class NeedleLine:
     t_range: tuple[float, float]
     samples: int
     rms_px: float
+    centre_px: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def angle_rad(self, spacing_mm: Sequence[float] = (0.2, 0.2)) -> float:
         """The needle's in-plane angle from the beam axis z_U towards +x_U, radians (the
@@ -211,7 +227,8 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
                      predicted_direction: FloatArray, *, corridor_px: float = 30.0,
                      max_angle_error_rad: float = 0.06, min_pixels: int = 40,
                      fit_length_px: float = 120.0, min_contrast: float = 55.0,
-                     max_along_px: float | None = None, seed: int = 0) -> NeedleLine | None:
+                     max_along_px: float | None = None, trim_px: float = 15.0,
+                     seed: int = 0) -> NeedleLine | None:
     """The needle's centre line in ``image`` (H, W), searched within ``corridor_px`` of the
     line through ``predicted_point`` along ``predicted_direction`` (pixels, direction towards
     +y) and, with ``max_along_px``, no further along it than that (the inserted needle's
@@ -300,6 +317,7 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
             return None
         u = (wgt[ok] * offs).sum(axis=1) / wgt[ok].sum(axis=1)
         tt = t[ok]
+        t_seen = tt  # the whole needle seen, for the bend below
         near = tt <= tt[0] + fit_length_px
         u, tt = u[near], tt[near]
         keep = np.ones(len(tt), bool)
@@ -317,14 +335,45 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
         t = t[(t >= tt[0] - 5.0) & (t <= tt[-1] + 5.0)] if len(tt) > 10 else t
         if abs(shift) < 0.01 and abs(slope) < 1e-4:
             break
-    # the bend, for display: a quadratic in the settled line's frame over the same span (its
-    # tangent near the skin did not measure the angle better than the straight fit)
-    quad = np.polyfit(tt[keep], u[keep], 2) if keep.sum() >= 10 else np.zeros(3)
+    # The bend: the centre line found again with the window following a quadratic in the
+    # settled line's frame (a window centred on the straight line pulls each centroid towards
+    # its middle and shrinks a bend to about half), refitted until it settles.
+    nv = np.array([-direction[1], direction[0]])
+    quad = np.zeros(3)
+    tq, uq = tt[keep], np.zeros(int(keep.sum()))
+    tt = t_seen[(t_seen >= t_seen[0] + trim_px) & (t_seen <= t_seen[-1] - trim_px)]
+    if len(tt) < 20:
+        tt = t_seen
+    for _ in range(4):
+        base = np.polyval(quad, tt)
+        sample = (point[None, None, :] + tt[:, None, None] * direction
+                  + (base[:, None] + offs[None, :])[..., None] * nv).astype(np.float32)
+        prof = cv2.remap(smooth, sample[..., 0], sample[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0.0).astype(float)
+        wgt = np.clip(prof - background, 0.0, None)
+        good = (wgt.max(axis=1) >= 0.3 * (top - background)) & (wgt.sum(axis=1) > 0)
+        if good.sum() < 10:
+            break
+        u_c = base[good] + (wgt[good] * offs).sum(axis=1) / wgt[good].sum(axis=1)
+        t_c = tt[good]
+        sel = np.ones(len(t_c), bool)
+        new = quad
+        for _ in range(2):
+            new = np.polyfit(t_c[sel], u_c[sel], 2)
+            res_c = u_c - np.polyval(new, t_c)
+            sel = np.abs(res_c) <= max(1.0, 3.0 * float(np.std(res_c[sel])))
+        tq, uq = t_c[sel], u_c[sel]
+        change = float(np.max(np.abs(np.polyval(new, tt) - np.polyval(quad, tt))))
+        quad = new
+        if change < 0.01:
+            break
     c2, c1, c0 = (float(v) for v in quad)
-    t_range = (float(tt[0]), float(tt[-1]))
+    centre = point + tq[:, None] * direction + uq[:, None] * nv
+    t_range = (float(t_seen[0]), float(t_seen[-1]))
     return NeedleLine(point=np.asarray(point, dtype=float),
                       direction=np.asarray(direction, dtype=float), coefficients=(c0, c1, c2),
-                      t_range=t_range, samples=samples, rms_px=rms)
+                      t_range=t_range, samples=samples, rms_px=rms,
+                      centre_px=np.asarray(centre, dtype=float))
 
 
 def entry_pixel(line: NeedleLine, origin_px: Sequence[float] = (256.0, 0.0)) -> float:
@@ -335,6 +384,89 @@ def entry_pixel(line: NeedleLine, origin_px: Sequence[float] = (256.0, 0.0)) -> 
         raise CalibrationError("the needle runs along the image rows; no entry pixel")
     t = (row - float(line.point[1])) / float(line.direction[1])
     return float(line.point[0] + t * line.direction[0])
+
+
+@dataclass(frozen=True)
+class BentNeedles:
+    """The result of :func:`bent_needle_angles`.
+
+    Attributes:
+        angles_rad: (K,) each needle's in-plane angle (guide convention: from z_U towards
+            +x_U) at the entry row, radians: the tangent of its bent centre line there.
+        entry_px: (K,) the column where each bent centre line crosses the entry row.
+        curvature_per_m: the fitted in-plane bend ``u = C·t²`` shared by the sweep, 1/m
+            (C = the needle's deflection coefficient times the cosine of its bend's
+            direction out of the image plane).
+        rms_px: RMS residual of the pooled fit, pixels.
+    """
+
+    angles_rad: FloatArray
+    entry_px: FloatArray
+    curvature_per_m: float
+    rms_px: float
+
+
+def bent_needle_angles(lines: Sequence[NeedleLine], spacing_mm: Sequence[float] = (0.2, 0.2),
+                       origin_px: Sequence[float] = (256.0, 0.0),
+                       surface_depth_m: float = 0.0) -> BentNeedles:
+    """The needles' directions where they enter, with the sweep's bend fitted out.
+
+    A needle bends in tissue by ``c·s²`` from where it enters (``s`` along it): a straight
+    line fitted to the part an image shows, which begins a few millimetres below the skin,
+    tilts by about ``c·(2 s0 + L)`` (0.5° for the default 0.3 /m over 24 mm), the bend's
+    slope, not the guide's angle. The bend is the same at every angle of one sweep (the same
+    needle in the same medium), so each frame's centre line (``NeedleLine.centre_px``, in
+    millimetres of U) is fitted as ``u = a_k + b_k·t + C·t²`` with ``t`` measured along the
+    frame's straight fit from where it crosses the entry row (``y = origin_px[1]``, the face
+    plane) and ``C`` shared by every frame. The needle's angle where it enters the medium,
+    ``surface_depth_m`` above the face plane (how deep the face sits in the water, agar or
+    tissue; 0: the skin under a probe pressed on it), is the straight fit's turned by
+    ``atan(b_k + 2·C·t_s)``, ``t_s`` the (negative) distance along the needle from the face
+    plane up to that surface. The ends of each centre line are left out of it
+    (:func:`find_needle_line`'s ``trim_px``): where the needle appears and where it ends the
+    averaged image shifts the centre by ~0.1 px, as much as a bend's curvature shows.
+
+    Raises:
+        CalibrationError: a line without centre-line samples, or fewer than 2 lines.
+    """
+    if len(lines) < 2:
+        raise CalibrationError("guide calibration: the bend fit needs 2 needles or more")
+    sx, sy = (float(v) for v in spacing_mm)
+    ox, oy = (float(v) for v in origin_px)
+    rows_t, rows_u, frames, frames_info = [], [], [], []
+    for k, line in enumerate(lines):
+        c = np.asarray(line.centre_px, dtype=float)
+        if len(c) < 10:
+            raise CalibrationError(f"guide calibration: needle {k} has no centre line kept")
+        pts = np.column_stack([(c[:, 0] - ox) * sx, (c[:, 1] - oy) * sy])  # (x_U, z_U) mm
+        phi = line.angle_rad(spacing_mm)
+        d = np.array([math.sin(phi), math.cos(phi)])
+        n = np.array([math.cos(phi), -math.sin(phi)])  # +u turns the needle towards +angle
+        # the straight fit's crossing of the entry row (z_U = 0)
+        p0 = np.array([(float(line.point[0]) - ox) * sx, (float(line.point[1]) - oy) * sy])
+        origin = p0 - (p0[1] / d[1]) * d
+        rel = pts - origin
+        rows_t.append(rel @ d)
+        rows_u.append(rel @ n)
+        frames.append(np.full(len(c), k))
+        frames_info.append((phi, origin, n))
+    t, u, f = np.concatenate(rows_t), np.concatenate(rows_u), np.concatenate(frames)
+    K = len(lines)
+    A = np.zeros((len(t), 2 * K + 1))
+    A[np.arange(len(t)), f] = 1.0
+    A[np.arange(len(t)), K + f] = t
+    A[:, 2 * K] = t * t
+    sol, *_ = np.linalg.lstsq(A, u, rcond=None)
+    resid = u - A @ sol
+    angles, entries = np.zeros(K), np.zeros(K)
+    for k, (phi, origin, n) in enumerate(frames_info):
+        t_s = -float(surface_depth_m) * 1e3 / math.cos(phi)  # mm along the needle, < 0
+        angles[k] = phi + math.atan(float(sol[K + k]) + 2.0 * float(sol[2 * K]) * t_s)
+        entry = origin + float(sol[k]) * n
+        entries[k] = entry[0] / sx + ox
+    rms_mm = float(np.sqrt(np.mean(resid ** 2)))
+    return BentNeedles(angles_rad=angles, entry_px=entries,
+                       curvature_per_m=1e3 * float(sol[2 * K]), rms_px=rms_mm / min(sx, sy))
 
 
 @dataclass(frozen=True)
@@ -446,6 +578,7 @@ class GuideCalibrator(Calibrator):
         angles: list[float] = []
         entries: list[float] = []
         seen: list[float] = []
+        lines: list[NeedleLine] = []
         reasons: list[str] = []
         try:
             for k, angle in enumerate(cfg.angles_rad()):
@@ -464,6 +597,7 @@ class GuideCalibrator(Calibrator):
                     reasons.append(f"view {k} ({math.degrees(angle):.1f}°): no needle found")
                     continue
                 angles.append(angle)
+                lines.append(line)
                 entries.append(entry_pixel(line, frame.origin_px))
                 seen.append(line.angle_rad(frame.spacing_mm))
                 log.info("guide: %.1f° -> entry pixel %.2f, needle at %.2f° (%d samples, "
@@ -477,6 +611,16 @@ class GuideCalibrator(Calibrator):
                                    f"{len(cfg.angles_rad())} angles with a needle found; "
                                    f"{cfg.min_views} needed ({'; '.join(reasons)})")
         spacing, origin = frame.spacing_mm, frame.origin_px
+        bend: dict[str, float] = {}
+        if cfg.fit_bend:  # the needle's angles where it enters, its bend fitted out
+            bent = bent_needle_angles(lines, spacing, origin, cfg.surface_depth_m)
+            log.info("guide: in-plane bend %.3f /m; straight fits' mean angle %.3f° -> "
+                     "%.3f° where the needle enters", bent.curvature_per_m,
+                     math.degrees(float(np.mean(seen))),
+                     math.degrees(float(np.mean(bent.angles_rad))))
+            seen, entries = [float(v) for v in bent.angles_rad], [float(v)
+                                                                  for v in bent.entry_px]
+            bend = {"bend_per_m": bent.curvature_per_m, "bend_fit_rms_px": bent.rms_px}
         fit = fit_guide(angles, entries, guide, spacing, origin, cfg.min_views,
                         line_angles_rad=seen)
         log.info("guide: offset %.3f°, fit rms %.2f px", math.degrees(fit.offset_rad),
@@ -490,7 +634,7 @@ class GuideCalibrator(Calibrator):
             views=Views(used=len(angles), rejected=len(reasons), reasons=reasons),
             extra={"beta0_deg_per_px": fit.beta0_deg_per_px, "beta1_deg": fit.beta1_deg,
                    "fit_rms_px": fit.rms_fit_px, "angles_deg": [math.degrees(a) for a in angles],
-                   "entry_px": entries})
+                   "entry_px": entries, **bend})
 
 
 def make_guide_calibrator(config: GuideConfig, context: BuildContext) -> GuideCalibrator:

@@ -17,6 +17,7 @@ from autobiopsy.plugins.calibration.guide import (
     GuideConfig,
     _direction_px,
     _pivot_px,
+    bent_needle_angles,
     entry_pixel,
     find_needle_line,
     fit_guide,
@@ -47,10 +48,10 @@ def _frame(sim: BModeSimulator, needle: NeedlePhysics, angle: float, depth: floa
     return image
 
 
-def _sweep(sim: BModeSimulator, offset_sd: float,
-           seed: int) -> tuple[float, list[float], list[float], list[float]]:
-    # default tilt and per-insertion error; a water-like bath: the needle does not bend
-    errors = NeedleErrors(angle_offset_sd_rad=offset_sd, deflection_per_m=0.0)
+def _sweep(sim: BModeSimulator, offset_sd: float, seed: int, bend: float = 0.0,
+           lines: list | None = None) -> tuple[float, list[float], list[float], list[float]]:
+    # default tilt and per-insertion error; by default a water-like bath: no bend
+    errors = NeedleErrors(angle_offset_sd_rad=offset_sd, deflection_per_m=bend)
     needle = NeedlePhysics(GUIDE, errors, lambda s: seeded_rng(seed, s))
     angles, entries, seen = [], [], []
     for k, angle in enumerate(GuideConfig().angles_rad()):
@@ -61,7 +62,31 @@ def _sweep(sim: BModeSimulator, offset_sd: float,
         angles.append(angle)
         entries.append(entry_pixel(line))
         seen.append(line.angle_rad())
+        if lines is not None:
+            lines.append(line)
     return needle.angle_offset_rad, angles, entries, seen
+
+
+# seeds 5 and 13: the default offset SD and a bend mostly in the image plane (cos 0.95, 0.60
+# of it); seed 1: no offset, bend cos -0.89; seed 2: no bend
+@pytest.mark.parametrize(("offset_sd", "seed", "bend"),
+                         [(0.0087, 5, 0.3), (0.0087, 13, 0.3), (0.0, 1, 0.3), (0.0087, 2, 0.0)])
+def test_the_bend_fit_recovers_the_offset_of_a_bent_needle(sim, offset_sd, seed, bend) -> None:
+    lines: list = []
+    true_offset, angles, _entries, seen = _sweep(sim, offset_sd, seed, bend, lines)
+    assert (abs(true_offset) > 0.002) if offset_sd else true_offset == 0.0
+    # the face 10 mm below the slab's surface (PROBE), where the needle enters and bends
+    bent = bent_needle_angles(lines, surface_depth_m=0.010)
+    offset = float(np.mean(bent.angles_rad - np.asarray(angles)))
+    assert abs(offset - true_offset) < math.radians(0.35)
+    straight = float(np.mean(np.asarray(seen) - np.asarray(angles)))
+    if seed == 5:  # the straight fits tilt with the bend's slope
+        assert abs(straight - true_offset) > math.radians(0.6)
+    if bend:  # the in-plane bend is seen, of the right sign (cos of seed 5, 13 > 0)
+        assert abs(bent.curvature_per_m) > 0.1
+        assert (bent.curvature_per_m < 0) == (seed in (5, 13))
+    else:
+        assert abs(bent.curvature_per_m) < 0.15
 
 
 def test_nominal_entry_pixel_and_its_inverse() -> None:
