@@ -9,15 +9,21 @@ alternating ``--repeats`` times:
 
 - ``law/plain``: ``ImpedanceController._torque`` on every recorded period, called as the
   control loop called it at 64f6f8c (zero arrays for a set-point at rest, the tool offset
-  looked up every period; the baseline);
+  looked up every period; the baseline; its damping refresh is today's ``damping_matrix``,
+  compared on its own below);
 - ``law/loop``: the control loop's ``_Loop.torque`` on the same periods;
 
 each pass starting from the same damping state, and their torques compared bit for bit
-(``identical``). Then the whole period of a hold (law + ``SimArm.servo_joint_torques`` + the
-force watchdog): ``hold/plain`` with the loop's law replaced by the plain one, ``hold/loop`` as
-it runs, alternating holds of ``--hold-s`` seconds on the same arm (µs per period), and the
-controller's own share (hold minus the arm's ``servo_joint_torques``, timed inside the same
-holds). Reported: medians over the repeats (µs per period) and the ratios plain / loop.
+(``identical``); ``damping/numpy.linalg`` (the damping as written at 64f6f8c, a copy here) and
+``damping/now`` (``damping_matrix``) on every 10th recorded period (one refresh per
+``inertia_update_s``; µs per call, compared bit for bit too). Then the whole period of a
+hold (law + ``SimArm.servo_joint_torques`` + the force watchdog): ``hold/plain`` with the
+loop's law replaced by the plain one, ``hold/loop`` as it runs, alternating holds of
+``--hold-s`` seconds on the same arm (µs per period), and the controller's own share (hold
+minus the arm's ``servo_joint_torques``, timed inside the same holds). And a needle move's
+waits: ``waits/hold`` is 100 waits of 10 ms, each a ``hold()`` (the engine's wiring at
+64f6f8c), ``waits/holder`` the same through one ``holder()`` (µs per period, alternating).
+Reported: medians over the repeats and the ratios before / now.
 
 Run:  .venv/bin/python benchmarks/controller.py [--repeats 5] [--hold-s 1.0] [--json out.json]
       [--tiny]
@@ -106,6 +112,40 @@ def _law_pass(ctl: ImpedanceController, law: Callable[..., Any],
     return 1e6 * (time.thread_time() - t0) / len(periods), out
 
 
+def _damping_by_numpy_linalg(ctl: ImpedanceController, J: Any, M: Any, dt: float) -> Any:
+    """``damping_matrix`` as written at 64f6f8c (numpy.linalg calls)."""
+    lam_inv = J @ np.linalg.solve(M, J.T) + 1e-3 * np.eye(6)
+    lam = np.linalg.inv(lam_inv)
+    w, V = np.linalg.eigh(0.5 * (lam + lam.T))
+    lam_sqrt = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
+    ks = ctl._K_sqrt
+    D = ctl.config.damping_ratio * (lam_sqrt * ks[None, :] + ks[:, None] * lam_sqrt)
+    b = np.einsum("ij,ik,kj->j", J, D, J)
+    worst = float(np.max(b * dt / M.diagonal()))
+    return D * (0.5 / worst) if worst > 0.5 else D
+
+
+def _damping_pass(damping: Callable[..., Any], inputs: list[tuple[Any, Any]],
+                  dt: float) -> tuple[float, list[Any]]:
+    """µs per call of ``damping(J, M, dt)`` over ``inputs``, and its matrices."""
+    out = []
+    t0 = time.thread_time()
+    for J, M in inputs:
+        out.append(damping(J, M, dt))
+    return 1e6 * (time.thread_time() - t0) / len(inputs), out
+
+
+def _waits_pass(ctl: ImpedanceController, arm: SimArm, holder: bool) -> float:
+    """µs per period of 100 waits of 10 ms: one ``holder()`` or a ``hold()`` each."""
+    wait = ctl.holder(arm) if holder else (lambda dt: ctl.hold(arm, dt))
+    n = 0
+    t0 = time.thread_time()
+    for _ in range(100):
+        wait(0.01)
+        n += 10
+    return 1e6 * (time.thread_time() - t0) / n
+
+
 def _hold_pass(ctl: ImpedanceController, arm: SimArm, hold_s: float,
                law: Callable[..., Any] | None) -> tuple[float, float]:
     """µs per period of a hold of ``hold_s`` with ``law`` in the loop (None: as it runs),
@@ -146,8 +186,10 @@ def run(repeats: int, hold_s: float, seed: int = 0) -> dict[str, Any]:
         plain = _plain(ctl)
         fast = impedance._Loop.torque
         times: dict[str, list[float]] = {k: [] for k in
-                                         ("law/plain", "law/loop", "hold/plain", "hold/loop",
-                                          "hold/plain arm", "hold/loop arm")}
+                                         ("law/plain", "law/loop", "damping/numpy.linalg",
+                                          "damping/now", "hold/plain", "hold/loop",
+                                          "hold/plain arm", "hold/loop arm", "waits/hold",
+                                          "waits/holder")}
         identical = True
         for _ in range(repeats):
             t_plain, tau_plain = _law_pass(ctl, plain, periods)
@@ -156,6 +198,21 @@ def run(repeats: int, hold_s: float, seed: int = 0) -> dict[str, Any]:
                              zip(tau_plain, tau_fast, strict=True))
             times["law/plain"].append(t_plain)
             times["law/loop"].append(t_fast)
+        dt = arm.control_period_s
+        inputs = []
+        for p in periods[::10]:
+            terms = p[0].robot.update(p[1], p[2], p[0].off)
+            inputs.append((terms.jacobian, terms.mass))
+        for _ in range(repeats):
+            t_old, d_old = _damping_pass(
+                lambda J, M, dt: _damping_by_numpy_linalg(ctl, J, M, dt), inputs, dt)
+            t_now, d_now = _damping_pass(ctl.damping_matrix, inputs, dt)
+            identical &= all(np.array_equal(a, b) for a, b in zip(d_old, d_now, strict=True))
+            times["damping/numpy.linalg"].append(t_old)
+            times["damping/now"].append(t_now)
+        for _ in range(repeats):
+            times["waits/hold"].append(_waits_pass(ctl, arm, holder=False))
+            times["waits/holder"].append(_waits_pass(ctl, arm, holder=True))
         for _ in range(repeats):
             for name, law in (("hold/plain", plain), ("hold/loop", None)):
                 total, in_arm = _hold_pass(ctl, arm, hold_s, law)
@@ -170,6 +227,11 @@ def run(repeats: int, hold_s: float, seed: int = 0) -> dict[str, Any]:
     rows = [
         {"case": "law", "plain_us": med["law/plain"], "loop_us": med["law/loop"],
          "ratio": med["law/plain"] / med["law/loop"]},
+        {"case": "damping refresh (per call)", "plain_us": med["damping/numpy.linalg"],
+         "loop_us": med["damping/now"],
+         "ratio": med["damping/numpy.linalg"] / med["damping/now"]},
+        {"case": "needle waits of 10 ms (per period)", "plain_us": med["waits/hold"],
+         "loop_us": med["waits/holder"], "ratio": med["waits/hold"] / med["waits/holder"]},
         {"case": "hold period (law + arm + watchdog)", "plain_us": med["hold/plain"],
          "loop_us": med["hold/loop"], "ratio": med["hold/plain"] / med["hold/loop"]},
         {"case": "hold period without the arm's servo", "plain_us": own_plain,
@@ -193,17 +255,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"controller: {data['periods']} recorded periods ({data['moving_reference']} with a "
           f"moving set-point), {repeats} repeats, holds of {hold_s} s; load average "
           f"{data['load_average']:.1f} on {data['cpus']} CPUs; CPU µs per period (medians)")
-    print("| case | plain (64f6f8c's call) µs | loop µs | plain / loop |")
+    print("| case | before (64f6f8c's way) µs | now µs | before / now |")
     print("|---|---|---|---|")
     for r in data["rows"]:
         ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
         print(f"| {r['case']} | {r['plain_us']:.1f} | {r['loop_us']:.1f} | {ratio} |")
-    print(f"torques identical bit for bit: {data['identical']}")
+    print(f"torques and damping identical bit for bit: {data['identical']}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(data, indent=2))
     if not data["identical"]:
-        print("FAIL the loop's torques differ from the plain law's", file=sys.stderr)
+        print("FAIL the loop's torques or the damping differ from the plain ones",
+              file=sys.stderr)
         return 1
     return 0
 

@@ -209,9 +209,13 @@ class RobotModel:
     # --- kinematics ---------------------------------------------------------------------
     def fk(self, q: ArrayLike, tool: Pose | ArrayLike | None = None) -> FloatArray:
         """Pose (4, 4) in B of the flange, or of the tool frame ``T_E_X`` when given."""
-        fid = self.frame_id(tool)
+        return self.frame_pose(q, self.frame_id(tool))
+
+    def frame_pose(self, q: ArrayLike, frame: int) -> FloatArray:
+        """:meth:`fk` of pinocchio frame ``frame`` (from :meth:`frame_id`, looked up once per
+        loop): its pose (4, 4) in B."""
         pin.forwardKinematics(self.model, self.data, self._to_model(q))
-        return self._to_base(pin.updateFramePlacement(self.model, self.data, fid).homogeneous)
+        return self._to_base(pin.updateFramePlacement(self.model, self.data, frame).homogeneous)
 
     def jacobian(self, q: ArrayLike, tool: Pose | ArrayLike | None = None) -> FloatArray:
         """(6, n) Jacobian of the flange origin (or of the tool frame origin), linear rows then

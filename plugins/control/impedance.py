@@ -397,7 +397,7 @@ class _Loop:
 
     def step(self, q_base: FloatArray, contact: bool, dq_base: FloatArray | None = None,
              ddq_base: FloatArray | None = None, T_base: FloatArray | None = None) -> None:
-        T_b = self.robot.fk(q_base, self.off) if T_base is None else T_base
+        T_b = self.robot.frame_pose(q_base, self.frame) if T_base is None else T_base
         if contact:
             d = self.ctl.update_offset(self.force, self.dt, self.force_sensing)
             T_sp = shifted(T_b, d)
