@@ -97,6 +97,9 @@ REFERENCE_REV = "945d86d"
 """The detector (``plugins/detection`` at this commit) the external part times in the same
 process as the current one (``--reference``): the detector before the work-bounding pass of
 issue 13. Its CPU median ratio is printed."""
+CHT_CIR_PARAMS: dict[str, Any] = {}
+"""Settings of the current ``cht-cir`` other than its defaults (``--params``), for measuring
+a setting on every set with the same command."""
 POLARITIES = ("hyperechoic", "hypoechoic")
 BIG_MM = 10.0
 DETECTORS = ("hough", "cht-cir")
@@ -256,9 +259,13 @@ def pooled(cells: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def run(sizes: tuple[float, ...] = SIZES_MM, noises: tuple[str, ...] = tuple(NOISE_LEVELS),
-        frames: int = 60, seed: int = 0) -> dict[str, Any]:
-    """The whole benchmark; returns the JSON-ready results."""
-    detectors = {name: autobiopsy.create("detector", name) for name in DETECTORS}
+        frames: int = 60, seed: int = 0, params: dict[str, Any] | None = None
+        ) -> dict[str, Any]:
+    """The whole benchmark; returns the JSON-ready results. ``params``: settings of
+    ``cht-cir`` other than its defaults (:data:`CHT_CIR_PARAMS` when None)."""
+    cir = CHT_CIR_PARAMS if params is None else params
+    detectors = {name: autobiopsy.create("detector", name, **(cir if name == "cht-cir" else {}))
+                 for name in DETECTORS}
     cells: list[dict[str, Any]] = []
     for size in sizes:
         phantom = make_phantom(size, seed)
@@ -325,7 +332,7 @@ def run(sizes: tuple[float, ...] = SIZES_MM, noises: tuple[str, ...] = tuple(NOI
 def scan_centroids(sizes: tuple[float, ...], noises: tuple[str, ...],
                    seed: int = 0) -> list[dict[str, Any]]:
     """Centroid error of one lesion per size from an elevational sweep (detect, lift, cluster)."""
-    detector = autobiopsy.create("detector", "cht-cir")
+    detector = autobiopsy.create("detector", "cht-cir", **CHT_CIR_PARAMS)
     clusterer = autobiopsy.create("clusterer", "dbscan")
     out = []
     for size in sizes:
@@ -548,7 +555,9 @@ def run_external(limit: int | None = None, worst: int = 10,
         key = f"{name}/{polarity}" + (f"/{tag}" if tag else "")
         dets[key] = (reference_detector(reference, name, polarity=polarity, **extra)
                      if tag == "reference" and reference else
-                     autobiopsy.create("detector", name, polarity=polarity, **extra))
+                     autobiopsy.create("detector", name, polarity=polarity,
+                                       **(CHT_CIR_PARAMS if name == "cht-cir" and not tag
+                                          else {}), **extra))
         dets[key].detect(frames[0].frame)  # warm-up
     all_frames = [ef.frame for ef in frames] + worst_frames
     outputs: dict[str, dict[int, Any]] = {k: {} for k in dets}
@@ -686,6 +695,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference", default=REFERENCE_REV,
                     help="git revision of plugins/detection timed beside the current "
                          "detector on the external + worst-case frames ('none': not)")
+    ap.add_argument("--params", type=json.loads, default={},
+                    help="JSON object of cht-cir settings other than its defaults, e.g. "
+                         "'{\"hough_spacing_mm\": 0.6}' (the reference and 'before' runs "
+                         "keep theirs)")
     ap.add_argument("--repeats", type=int, default=1,
                     help="passes over the external + worst-case frames for the timing")
     ap.add_argument("--tiny", action="store_true",
@@ -694,6 +707,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     load_start = list(os.getloadavg())
+    CHT_CIR_PARAMS.update(args.params)
     if args.tiny:
         args.frames, args.sizes, args.noise = 6, [10.0], ["default"]
     results: dict[str, Any] = {"benchmark": "detection", "cells": [], "scans": [],
@@ -701,6 +715,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     if args.which in ("all", "own"):
         results = run(tuple(args.sizes), tuple(args.noise), args.frames, args.seed)
+        results["settings"]["cht_cir_params"] = dict(CHT_CIR_PARAMS)
         print_table(results)
         short = [c for c in results["cells"] if c["frames"] < args.frames]
         for c in short:
