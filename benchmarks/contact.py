@@ -20,7 +20,9 @@ control step records the *true* contact force along the probe axis and the true 
   and the share of poses whose US frame would be taken out of contact;
 - tracking error: RMS lateral (tangent-plane) distance of the probe from each planned pose, mm;
 - wall time of the sweep, simulated time, real-time factor (sim / wall) and the wall-time ratio
-  against ``position`` at the same error (same process).
+  against ``position`` at the same error (same process);
+- CPU time of the sweep (``time.process_time``) per 1 kHz control period, µs: controller +
+  simulation, the figure that holds on a shared machine where wall time does not.
 
 A sweep that trips the force limit (``ForceLimitExceeded``, 12 N) is reported as ``aborted``
 with the share completed; its statistics cover the part done. A sweep whose touch-down on the
@@ -130,6 +132,7 @@ def run_sweep(controller: str, error_mm: float, seed: int, length_m: float,
         arm.recording = True
         t_sim0 = world.time_s
         wall0 = time.perf_counter()
+        cpu0 = time.process_time()
         aborted = False
         abort_force = None
         try:
@@ -138,6 +141,7 @@ def run_sweep(controller: str, error_mm: float, seed: int, length_m: float,
             aborted = True
             abort_force = exc.force_n
         wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
         sim = world.time_s - t_sim0
         ctl.release(arm)
         arm.close()
@@ -173,6 +177,8 @@ def run_sweep(controller: str, error_mm: float, seed: int, length_m: float,
         "wall_s": wall,
         "sim_s": sim,
         "real_time_factor": sim / wall if wall > 0 else 0.0,
+        "cpu_s": cpu,
+        "cpu_us_per_period": 1e6 * cpu / max(1, round(sim / world.dt)),
         "aborted": aborted,
         "abort_force_n": abort_force,
         "completed_pct": 100.0 * len(results) / len(rest),
@@ -188,7 +194,8 @@ def summarize(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (controller, error): medians over seeds; wall ratio vs ``position``."""
     keys = ["force_mean_n", "force_sd_n", "force_min_n", "force_max_n", "out_of_contact_pct",
             "out_of_contact_time_pct", "frames_out_of_contact_pct", "tracking_error_mm",
-            "wall_s", "sim_s", "real_time_factor", "completed_pct"]
+            "wall_s", "sim_s", "real_time_factor", "cpu_s", "cpu_us_per_period",
+            "completed_pct"]
     rows = []
     cells = sorted({(r["controller"], r["surface_error_mm"]) for r in runs},
                    key=lambda c: (c[1], CONTROLLERS.index(c[0]) if c[0] in CONTROLLERS else 9))
@@ -212,7 +219,7 @@ def print_table(rows: list[dict[str, Any]], seeds: int, length_mm: float) -> Non
           "force = true contact force along the probe axis")
     head = (f"{'controller':<10} {'err':>5} {'force N (mean±SD)':>18} {'min–max N':>12} "
             f"{'ooc path%':>9} {'ooc frm%':>8} {'track mm':>8} {'wall s':>7} {'sim s':>6} "
-            f"{'RTF':>5} {'wall/pos':>8} {'done%':>6} {'abort':>5}")
+            f"{'RTF':>5} {'wall/pos':>8} {'CPU µs/period':>13} {'done%':>6} {'abort':>5}")
     print(head)
     print("-" * len(head))
     for r in rows:
@@ -224,6 +231,7 @@ def print_table(rows: list[dict[str, Any]], seeds: int, length_mm: float) -> Non
               f"{r['tracking_error_mm']:>8.2f} {r['wall_s']:>7.2f} {r['sim_s']:>6.1f} "
               f"{r['real_time_factor']:>5.1f} "
               f"{(f'{ratio:.2f}' if ratio is not None else '-'):>8} "
+              f"{r['cpu_us_per_period']:>13.1f} "
               f"{r['completed_pct']:>6.0f} {r['aborted_runs']:>5}")
 
 
