@@ -159,6 +159,11 @@ class ChtCirConfig(HoughConfig):
         retest_alternatives: when a refined circle fails the test, test the refined centre
             at its best radius (−20 %…+25 %) and then the pre-screened Hough circle, and keep
             the first that passes (:meth:`.cht_cir.ChtCirDetector._alternative`).
+        hough_overlap: before the best-radius profiles, drop a Hough circle whose centre lies
+            within this multiple of the larger radius of a stronger one (dimensionless, so
+            mm-scaled; None: keep all, the default). Saves profiles on frames with several
+            circles per structure; measured, it loses a few lesions at no noise and at high
+            noise on the project's simulator (``docs/results.md``), hence off.
     """
 
     min_contrast_db: float = Field(default=2.5, ge=0.0)
