@@ -11,6 +11,7 @@ import pytest
 
 from autobiopsy import transforms as tf
 from autobiopsy.context import BuildContext
+from autobiopsy.errors import ForceLimitExceeded
 from autobiopsy.hardware.sim.arm import SimArm, SimArmConfig
 from autobiopsy.hardware.sim.needle import SimNeedleConfig, make_needle_driver
 from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
@@ -19,6 +20,7 @@ from autobiopsy.plugins.control import impedance
 from autobiopsy.plugins.control.impedance import ImpedanceConfig, ImpedanceController
 from autobiopsy.plugins.control.position import PositionConfig, PositionController
 from autobiopsy.stages import Controller
+from tests.control.test_hold import _push
 from tests.sensors.rig import place_probe, probe_over
 
 
@@ -150,3 +152,22 @@ def test_the_damping_is_numpy_linalgs_bit_for_bit_and_raises_as_it_does(rig):
     assert capped > 10
     with pytest.raises(np.linalg.LinAlgError):
         ctl.damping_matrix(terms.jacobian, np.zeros((7, 7)), 0.001)
+
+
+@pytest.mark.parametrize("kind", ["impedance", "position"])
+def test_the_force_watchdog_stays_active_through_a_holders_kept_loop(rig, kind):
+    world, arm, ctx = rig
+    ctl = (ImpedanceController(ImpedanceConfig(), ctx) if kind == "impedance"
+           else PositionController(PositionConfig(), ctx))
+    wait = ctl.holder(arm)
+    wait(0.01)  # the first wait is a hold(); the next ones reuse its loop and watchdog
+    wait(0.01)
+    stops = arm.stats()["stops"]
+    _push(world, np.array([0.0, 0.0, -20.0]))  # 20 N back along the probe: above 12 N
+    try:
+        with pytest.raises(ForceLimitExceeded):
+            for _ in range(50):
+                wait(0.01)
+    finally:
+        world.needle_forces.load = None
+    assert arm.stats()["stops"] > stops  # the arm was stopped before the raise
