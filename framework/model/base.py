@@ -37,27 +37,6 @@ class Record(BaseModel):
         super().__setstate__(state)
         _freeze(list(self.__dict__.values()))
 
-    @classmethod
-    def trusted(cls, fields: dict[str, Any]) -> Self:
-        """The record holding ``fields`` (every field, by name), built WITHOUT validation.
-
-        Only for a producer that guarantees by construction what the validation checks
-        (types and shapes, finite floats, arrays read-only and the record's own) and builds
-        records too often for pydantic: the simulated arm's state at 1 kHz
-        (``hardware/sim/arm.py``, which falls back on the validating constructor when it
-        cannot vouch for a sample). The same object ``model_construct`` gives for complete
-        ``fields`` (a record without private attributes or post-init), without its per-field
-        alias and default handling, which costs more than validating the arm's state.
-        """
-        if fields.keys() != cls.__pydantic_fields__.keys():
-            raise ValueError(f"{cls.__name__}.trusted needs every field, by name")
-        m = cls.__new__(cls)
-        object.__setattr__(m, "__dict__", fields)
-        object.__setattr__(m, "__pydantic_fields_set__", set(fields))
-        object.__setattr__(m, "__pydantic_extra__", None)
-        object.__setattr__(m, "__pydantic_private__", None)
-        return m
-
 
 def _freeze(value: Any) -> None:
     """Make every numpy array in ``value`` (lists, tuples and dicts of them) read-only."""

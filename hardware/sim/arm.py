@@ -72,17 +72,19 @@ class _Sample:
 
     def record(self) -> ArmState:
         """The :class:`ArmState` (the port's answer) built from this sample, without pydantic's
-        validation when the sample is finite (see :meth:`_trusted`; ``Record.trusted``): the
+        validation (``model_construct``) when the sample is finite (see :meth:`_trusted`): the
         same record, field for field, as the validating constructor, which it falls back on
         otherwise."""
         if self._trusted():
             for a in (self.q, self.dq, self.tau, self.T_B_E, self.wrench):
                 a.setflags(write=False)
-            return ArmState.trusted({
-                "time_s": self.time_s, "q": self.q, "dq": self.dq, "tau": self.tau,
-                "flange_pose": Pose.trusted({"matrix": self.T_B_E, "parent": "B", "child": "E"}),
-                "wrench": self.wrench, "in_contact": self.in_contact,
-                "wrench_measured_in": None, "host_time_s": None, "source_time_s": None})
+            # pydantic's own non-validating constructor (public API: nothing here writes
+            # pydantic's internals), every field given
+            return ArmState.model_construct(
+                time_s=self.time_s, q=self.q, dq=self.dq, tau=self.tau,
+                flange_pose=Pose.model_construct(matrix=self.T_B_E, parent="B", child="E"),
+                wrench=self.wrench, in_contact=self.in_contact,
+                wrench_measured_in=None, host_time_s=None, source_time_s=None)
         return self.validated()
 
     def validated(self) -> ArmState:
@@ -93,9 +95,9 @@ class _Sample:
                         wrench_measured_in=None, host_time_s=None, source_time_s=None)
 
     def _trusted(self) -> bool:
-        """Whether the validation would pass on this sample and may be skipped (~10 µs of a
-        ~400 µs control period). What it checks holds by construction except
-        finiteness, which is checked here:
+        """Whether the validation would pass on this sample and may be skipped (validating
+        costs ≈ 18 µs, ``model_construct`` with this check ≈ 10 µs, at load ~18). What it
+        checks holds by construction except finiteness, which is checked here:
 
         - dtypes and shapes: ``q``, ``dq``, ``tau`` (7,), ``wrench`` (6,) and ``T_B_E`` (4, 4)
           are float64 arrays built by :meth:`SimArm._sample` (asserted below, cheaply);

@@ -196,16 +196,15 @@ def test_position_servo_is_speed_limited(world: SimWorld) -> None:
 
 
 def test_servo_record_is_the_validated_record(world: SimWorld) -> None:
-    """The servo's state skips pydantic (``Record.trusted``) only when it may: the record
-    equals the validated one, its arrays are read-only and its own, and a non-finite sample
-    goes through the validation and is refused as before."""
+    """The servo's state skips pydantic's validation (``model_construct``) only when it may:
+    the record equals the validated one, its arrays are read-only and not the next step's, and
+    a non-finite sample goes through the validation and is refused as before."""
     arm = _arm(world)
     st = arm.servo_joint_positions(arm.description.home_q)
     ref = arm.state()  # the public state() validates
     assert type(st) is ArmState and type(st.flange_pose) is Pose
     assert st.model_dump_json() == ref.model_dump_json() and repr(st) == repr(ref)
     assert st.model_fields_set == ref.model_fields_set
-    assert ArmState.__pydantic_post_init__ is None and Pose.__pydantic_post_init__ is None
     for a in (st.q, st.dq, st.tau, st.wrench, st.flange_pose.matrix):
         assert not a.flags.writeable
     assert not np.shares_memory(st.q, arm.servo_joint_positions(arm.description.home_q).q)
@@ -216,5 +215,3 @@ def test_servo_record_is_the_validated_record(world: SimWorld) -> None:
     assert not sample._trusted()
     with pytest.raises(ValidationError, match="NaN"):
         sample.record()
-    with pytest.raises(ValueError, match="every field"):
-        Pose.trusted({"matrix": np.eye(4)})
