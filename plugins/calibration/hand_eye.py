@@ -121,9 +121,12 @@ def _spread_mm(views: list[BoardView], T_E_C: FloatArray) -> float:
     return float(np.sqrt(np.mean(np.sum((origins - origins.mean(axis=0)) ** 2, axis=1))) * 1e3)
 
 
-def solve_hand_eye(views: list[BoardView]) -> tuple[FloatArray, FloatArray]:
+def solve_hand_eye(views: list[BoardView],
+                   guess: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """``(T_E_C, T_B_T)``: Tsai's closed form (``cv2.calibrateHandEye``) refined by least
-    squares over all views' reprojection errors (pixels)."""
+    squares over all views' reprojection errors (pixels); with ``guess`` (a ``T_E_C``, e.g.
+    the CAD value) the refinement also starts from there and the solution with the smaller
+    reprojection error is kept (with few views Tsai's start can lie in another basin)."""
     import cv2
     from scipy.optimize import least_squares
 
@@ -132,14 +135,22 @@ def solve_hand_eye(views: list[BoardView]) -> tuple[FloatArray, FloatArray]:
     R_t2c = [v.T_C_T[:3, :3] for v in views]
     t_t2c = [v.T_C_T[:3, 3] for v in views]
     R, t = cv2.calibrateHandEye(R_g2b, t_g2b, R_t2c, t_t2c, method=cv2.CALIB_HAND_EYE_TSAI)
-    T_E_C0 = tf.make(tf.orthonormalize(R), np.asarray(t).ravel())
-    T_B_T0, _ = _fit_board(views, T_E_C0)
+    starts = [tf.make(tf.orthonormalize(R), np.asarray(t).ravel())]
+    if guess is not None:
+        starts.append(np.asarray(guess, dtype=float))
 
     def residual(x: FloatArray) -> FloatArray:
         return _reprojection(views, from_vec(x[:6]), from_vec(x[6:]))
 
-    sol = least_squares(residual, np.concatenate([to_vec(T_E_C0), to_vec(T_B_T0)]), method="lm")
-    return from_vec(sol.x[:6]), from_vec(sol.x[6:])
+    best = None
+    for T_E_C0 in starts:
+        T_B_T0, _ = _fit_board(views, T_E_C0)
+        sol = least_squares(residual, np.concatenate([to_vec(T_E_C0), to_vec(T_B_T0)]),
+                            method="lm")
+        if best is None or sol.cost < best.cost:
+            best = sol
+    assert best is not None
+    return from_vec(best.x[:6]), from_vec(best.x[6:])
 
 
 class HandEyeCalibrator(Calibrator):
@@ -208,7 +219,7 @@ class HandEyeCalibrator(Calibrator):
         need_views("hand-eye", len(views), self.config.min_views, reasons)
         T_E_C_nom = np.asarray(nominal_tool(arm).T_E_C.matrix, dtype=float)
         _, rms_before = _fit_board(views, T_E_C_nom)
-        T_E_C, T_B_T = solve_hand_eye(views)
+        T_E_C, T_B_T = solve_hand_eye(views, guess=T_E_C_nom)
         rms_after = _rms(_reprojection(views, T_E_C, T_B_T))
         return CalibrationResult(
             kind="hand-eye", method="hand-eye", T_E_C=T_E_C,

@@ -288,7 +288,9 @@ class TimeOffsetCalibrator(Calibrator):
         T0 = start.matrix
         lateral = T0[:3, 0]
         times, poses = [t0], [tool.probe_pose(st.flange_pose).matrix]
+        host_times: list[float | None] = [st.host_time_s]
         frame_times: list[float] = []
+        frame_host_times: list[float | None] = []
         found: list[FloatArray] = []
         reasons: list[str] = []
         next_frame = t0 + cfg.frame_period_s
@@ -301,6 +303,7 @@ class TimeOffsetCalibrator(Calibrator):
                 q = model.ik_step(T, q, tool=tool.T_E_U, iterations=1)
                 st = arm.servo_joint_positions(q)
                 times.append(float(st.time_s))
+                host_times.append(st.host_time_s)
                 poses.append(tool.probe_pose(st.flange_pose).matrix)
                 if st.time_s + 1e-9 >= next_frame:
                     next_frame += cfg.frame_period_s
@@ -314,6 +317,7 @@ class TimeOffsetCalibrator(Calibrator):
                         reasons.append(f"frame at {frame.timestamp:.3f} s: no target")
                         continue
                     frame_times.append(float(frame.timestamp))
+                    frame_host_times.append(frame.host_time_s)
                     found.append(pixel)
                     spacing, origin = frame.spacing_mm, frame.origin_px
         finally:
@@ -322,6 +326,16 @@ class TimeOffsetCalibrator(Calibrator):
             raise CalibrationError(f"time-offset calibration: {len(found)} frame(s) with the "
                                    f"target found; {cfg.min_views} needed"
                                    + (f" ({reasons[0]}, ...)" if reasons else ""))
+        # One clock for both: the host's receive times when the frames and the arm states
+        # both carry them (the lab: PLUS stamps frames on the scanner's clock, the KST arm
+        # counts from its own start), else the devices' own (simulation: one clock).
+        host = (all(h is not None for h in host_times)
+                and all(h is not None for h in frame_host_times))
+        if host:
+            times = [float(h) for h in host_times if h is not None]
+            frame_times = [float(h) for h in frame_host_times if h is not None]
+        log.info("time offset: frames and arm states on the %s clock",
+                 "host's (receive times)" if host else "devices' own")
         track = PoseTrack(np.asarray(times), np.asarray(poses))
         fit = estimate_time_offset(frame_times, np.asarray(found), track, spacing_mm=spacing,
                                    origin_px=origin, search_s=cfg.search_s,
@@ -334,7 +348,7 @@ class TimeOffsetCalibrator(Calibrator):
             residual_before={"rms_mm": fit.rms_before_mm},
             residual_after={"rms_mm": fit.rms_after_mm},
             views=Views(used=len(found), rejected=len(reasons), reasons=reasons[:20]),
-            extra={"latency_ms": -1e3 * fit.offset_s})
+            extra={"latency_ms": -1e3 * fit.offset_s, "host_clock": float(host)})
 
 
 def make_time_offset_calibrator(config: TimeOffsetConfig,

@@ -33,3 +33,49 @@ def test_probe_calibration_through_the_real_adapters(tmp_path: Path):
     assert run.result.views.used >= 3
     assert run.result.residual_before["bead_rms_mm"] > 0
     assert calfile.read(tmp_path / "cal.yaml").get("probe") is not None
+
+
+@pytest.mark.slow
+def test_time_offset_through_the_real_adapters_on_the_host_clock(tmp_path: Path):
+    """The PLUS frames' timestamps are the scanner's and the KST states count from the arm's
+    start: only the host's receive times (both adapters' ``host_time_s``) are one clock. On
+    them the lifted bead's spread has a minimum inside the search and shrinks; the delay found
+    is the emulator's (render and send, a moving world rendered as it goes: ``still_s: 0``),
+    which grows with the machine's load and varies from frame to frame there, so only its
+    sign and that the spread shrinks are checked (on the devices' clocks the best offset lies
+    at the search's edge: a CalibrationError)."""
+    from autobiopsy.plugins.calibration.time_offset import TimeOffsetConfig
+
+    target = list(TimeOffsetConfig().target_m)
+    profile = load_profile(PROFILES / "emulated-lab.yaml", overrides=[
+        f"world.params.calibration={{beads: [{{position_m: {target}}}]}}",
+        "world.params.errors={tissue_compression: 0.0}",
+        "world.params.plus={still_s: 0.0}",  # frames of the moving probe too
+        "stages.calibration=[{plugin: time-offset, params: {cycles: 1, min_views: 8, "
+        "search_s: 1.5, grid_step_s: 0.02}}]",
+        "stages.controller.params={stiffness_trans_n_per_m: 3000, "
+        "stiffness_rot_nm_per_rad: 300, desired_force_n: 2.0, settle_time_s: 0.05}"])
+    run = calibrate(profile, "time-offset", tmp_path / "cal.yaml")
+    r = run.result
+    assert r.extra["host_clock"] == 1.0
+    assert r.time_offset_s is not None and r.time_offset_s < 0.0  # frames arrive late
+    assert r.residual_after["rms_mm"] < 0.9 * r.residual_before["rms_mm"]
+    assert calfile.read(tmp_path / "cal.yaml").get("time-offset") is not None
+
+
+@pytest.mark.slow
+def test_hand_eye_through_the_real_adapters(tmp_path: Path):
+    """The camera (``realsense`` on the recording the world renders at the reached pose)
+    sees the ChArUco board from 4 poses; the board is found and the fit reduces the
+    reprojection error (accuracy: test_hand_eye.py's sim test)."""
+    profile = load_profile(PROFILES / "emulated-lab.yaml", overrides=[
+        "world.params.calibration={board: {}}",
+        "safety.workspace={lower: [0.30, -0.55, 0.05], upper: [0.95, 0.35, 0.90]}",
+        "stages.calibration=[{plugin: hand-eye, params: {views: 4, min_views: 3}}]"])
+    assert profile.slots()["camera"][0].plugin == "realsense"
+    run = calibrate(profile, "hand-eye", tmp_path / "cal.yaml")
+    r = run.result
+    assert r.views.used >= 3
+    assert r.residual_after["reprojection_rms_px"] < r.residual_before["reprojection_rms_px"]
+    assert r.residual_after["reprojection_rms_px"] < 1.0
+    assert calfile.read(tmp_path / "cal.yaml").get("hand-eye") is not None
