@@ -715,7 +715,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     if args.which in ("all", "own"):
         results = run(tuple(args.sizes), tuple(args.noise), args.frames, args.seed)
-        results["settings"]["cht_cir_params"] = dict(CHT_CIR_PARAMS)
+        results.setdefault("settings", {})["cht_cir_params"] = dict(CHT_CIR_PARAMS)
         print_table(results)
         short = [c for c in results["cells"] if c["frames"] < args.frames]
         for c in short:
