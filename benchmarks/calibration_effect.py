@@ -19,7 +19,7 @@ written to ``OUT/runs/seed<S>_<with|without>.json`` as it ends; a rerun skips wh
 ``OUT/summary.json`` and the printed table are made from whatever is there.
 
 Run:  nice -n 10 .venv/bin/python benchmarks/calibration_effect.py [--seeds 0 1 2]
-      [--out benchmarks/results/calibration_effect]
+      [--out benchmarks/results/calibration_effect] [--report]
 """
 
 from __future__ import annotations
@@ -149,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/calibration_effect")
+    ap.add_argument("--report", action="store_true",
+                    help="only the table and summary.json from the files already there")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     log = logging.getLogger("calibration_effect")
@@ -158,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     (out / "runs").mkdir(parents=True, exist_ok=True)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()
-    for seed in args.seeds:
+    for seed in [] if args.report else args.seeds:
         truth_path = out / f"truth_seed{seed}.json"
         if not truth_path.exists():
             truth_path.write_text(json.dumps(truth(seed), indent=2))

@@ -79,3 +79,21 @@ def test_hand_eye_through_the_real_adapters(tmp_path: Path):
     assert r.residual_after["reprojection_rms_px"] < r.residual_before["reprojection_rms_px"]
     assert r.residual_after["reprojection_rms_px"] < 1.0
     assert calfile.read(tmp_path / "cal.yaml").get("hand-eye") is not None
+
+
+@pytest.mark.slow
+def test_guide_through_the_real_adapters(tmp_path: Path):
+    """The guide sweep with the Dynamixel adapter (the emulated bus) turning the guide and
+    inserting the needle and the PLUS frames showing it: 3 angles (30, 35, 40°), in water (no
+    bend); the needle is found in each and the offset found explains the measured angles
+    (accuracy: test_guide.py and test_guide_sim.py)."""
+    profile = load_profile(PROFILES / "emulated-lab.yaml", overrides=[
+        "world.params.errors={needle: {deflection_per_m: 0.0}}",
+        "devices.needle_driver.params.insertion_speed_m_s=0.05",
+        "stages.calibration=[{plugin: guide, params: {step_deg: 5.0, min_views: 3}}]"])
+    assert profile.slots()["needle_driver"][0].plugin == "dynamixel-ings"
+    run = calibrate(profile, "guide", tmp_path / "cal.yaml")
+    r = run.result
+    assert r.views.used == 3 and r.guide is not None
+    assert r.residual_after["rms_deg"] < r.residual_before["rms_deg"]
+    assert calfile.read(tmp_path / "cal.yaml").get("guide") is not None
