@@ -20,7 +20,8 @@ each pass starting from the same damping state, and their torques compared bit f
 hold (law + ``SimArm.servo_joint_torques`` + the force watchdog): ``hold/plain`` with the
 loop's law replaced by the plain one, ``hold/loop`` as it runs, alternating holds of
 ``--hold-s`` seconds on the same arm (µs per period), and the controller's own share (hold
-minus the arm's ``servo_joint_torques``, timed inside the same holds). And a needle move's
+minus the arm's ``servo_joint_torques``, timed inside the same holds, as is the law: inside
+the loop, between physics steps, it costs more than replayed on its own). And a needle move's
 waits: ``waits/hold`` is 100 waits of 10 ms, each a ``hold()`` (the engine's wiring at
 64f6f8c), ``waits/holder`` the same through one ``holder()`` (µs per period, alternating).
 Reported: medians over the repeats and the ratios before / now.
@@ -147,12 +148,13 @@ def _waits_pass(ctl: ImpedanceController, arm: SimArm, holder: bool) -> float:
 
 
 def _hold_pass(ctl: ImpedanceController, arm: SimArm, hold_s: float,
-               law: Callable[..., Any] | None) -> tuple[float, float]:
+               law: Callable[..., Any] | None) -> tuple[float, float, float]:
     """µs per period of a hold of ``hold_s`` with ``law`` in the loop (None: as it runs),
-    and of the arm's ``servo_joint_torques`` inside it."""
+    of the arm's ``servo_joint_torques`` and of the law inside it."""
     original = impedance._Loop.torque
     servo = arm.servo_joint_torques
-    spent = [0.0]
+    used = original if law is None else law
+    spent = [0.0, 0.0]
 
     def timed_servo(tau: Any) -> Any:
         t = time.thread_time()
@@ -160,9 +162,14 @@ def _hold_pass(ctl: ImpedanceController, arm: SimArm, hold_s: float,
         spent[0] += time.thread_time() - t
         return state
 
+    def timed_law(*args: Any) -> Any:
+        t = time.thread_time()
+        tau = used(*args)
+        spent[1] += time.thread_time() - t
+        return tau
+
     arm.servo_joint_torques = timed_servo  # type: ignore[method-assign]
-    if law is not None:
-        impedance._Loop.torque = law  # type: ignore[method-assign]
+    impedance._Loop.torque = timed_law  # type: ignore[method-assign]
     try:
         n = round(hold_s / arm.control_period_s)
         t0 = time.thread_time()
@@ -171,7 +178,7 @@ def _hold_pass(ctl: ImpedanceController, arm: SimArm, hold_s: float,
     finally:
         impedance._Loop.torque = original  # type: ignore[method-assign]
         del arm.servo_joint_torques
-    return 1e6 * total / n, 1e6 * spent[0] / n
+    return 1e6 * total / n, 1e6 * spent[0] / n, 1e6 * spent[1] / n
 
 
 def run(repeats: int, hold_s: float, seed: int = 0) -> dict[str, Any]:
@@ -188,7 +195,8 @@ def run(repeats: int, hold_s: float, seed: int = 0) -> dict[str, Any]:
         times: dict[str, list[float]] = {k: [] for k in
                                          ("law/plain", "law/loop", "damping/numpy.linalg",
                                           "damping/now", "hold/plain", "hold/loop",
-                                          "hold/plain arm", "hold/loop arm", "waits/hold",
+                                          "hold/plain arm", "hold/loop arm",
+                                          "hold/plain law", "hold/loop law", "waits/hold",
                                           "waits/holder")}
         identical = True
         for _ in range(repeats):
@@ -215,9 +223,10 @@ def run(repeats: int, hold_s: float, seed: int = 0) -> dict[str, Any]:
             times["waits/holder"].append(_waits_pass(ctl, arm, holder=True))
         for _ in range(repeats):
             for name, law in (("hold/plain", plain), ("hold/loop", None)):
-                total, in_arm = _hold_pass(ctl, arm, hold_s, law)
+                total, in_arm, in_law = _hold_pass(ctl, arm, hold_s, law)
                 times[name].append(total)
                 times[f"{name} arm"].append(in_arm)
+                times[f"{name} law"].append(in_law)
         arm.close()
     finally:
         world.close()
@@ -234,6 +243,9 @@ def run(repeats: int, hold_s: float, seed: int = 0) -> dict[str, Any]:
          "loop_us": med["waits/holder"], "ratio": med["waits/hold"] / med["waits/holder"]},
         {"case": "hold period (law + arm + watchdog)", "plain_us": med["hold/plain"],
          "loop_us": med["hold/loop"], "ratio": med["hold/plain"] / med["hold/loop"]},
+        {"case": "law inside the hold's periods", "plain_us": med["hold/plain law"],
+         "loop_us": med["hold/loop law"],
+         "ratio": med["hold/plain law"] / med["hold/loop law"]},
         {"case": "hold period without the arm's servo", "plain_us": own_plain,
          "loop_us": own_loop, "ratio": own_plain / own_loop if own_loop > 0 else None},
     ]

@@ -246,7 +246,8 @@ def check_controller(data: dict[str, Any]) -> None:
     assert data["periods"] > 1000 and 0 < data["moving_reference"] < data["periods"]
     assert [r["case"] for r in data["rows"]] == [
         "law", "damping refresh (per call)", "needle waits of 10 ms (per period)",
-        "hold period (law + arm + watchdog)", "hold period without the arm's servo"]
+        "hold period (law + arm + watchdog)", "law inside the hold's periods",
+        "hold period without the arm's servo"]
     for r in data["rows"]:
         assert measured(r["plain_us"]) and measured(r["loop_us"])
     assert all(len(v) == 2 and all(measured(x) for x in v) for v in data["times_us"].values())
