@@ -12,6 +12,9 @@ other processes too); the commands are computed outside the timed part:
 - ``position/free``: the position servo 30 mm above the skin (no contact force);
 - parts of a step, timed the same way: ``contact.step`` (the tissue model alone, at the
   pressed pose), ``arm.state()`` and ``world.step()`` (physics + contact, no arm checks);
+- the servo's ``ArmState`` from one sample: ``record: validated`` (pydantic's validation, what
+  ``arm.state()`` returns) against ``record: servo`` (``model_construct`` after the finiteness
+  check, what the ``servo_*`` calls return);
 - baseline ``stepSimulation``: PyBullet's physics step alone, same world and client; the ratio
   column (step / baseline) holds across machines where absolute times drift.
 
@@ -113,6 +116,9 @@ def run(steps: int, seed: int) -> dict[str, list[float]]:
         res["world.step()"] = _time(lambda k: world.step(), None, steps)
         c = world.client
         res["stepSimulation"] = _time(lambda k: p.stepSimulation(physicsClientId=c), None, steps)
+        sample = arm._sample()
+        res["record: validated"] = _time(lambda k: sample.validated(), None, steps)
+        res["record: servo"] = _time(lambda k: sample.record(), None, steps)
     finally:
         arm.close()
         world.close()
@@ -153,12 +159,12 @@ def main(argv: list[str] | None = None) -> int:
     rows = summarize(run(args.steps, args.seed))
     print(f"Simulation step cost: {args.steps} steps per case, probe 3 mm into the skin "
           f"(µs per call; goal: world + arm step < {GOAL_US:.0f} µs)")
-    head = (f"{'case':<16} {'median µs':>9} {'p10':>7} {'p90':>7} {'/ physics':>9} "
+    head = (f"{'case':<18} {'median µs':>9} {'p10':>7} {'p90':>7} {'/ physics':>9} "
             f"{'RTF bound':>9}")
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['case']:<16} {r['median_us']:>9.1f} {r['p10_us']:>7.1f} {r['p90_us']:>7.1f} "
+        print(f"{r['case']:<18} {r['median_us']:>9.1f} {r['p10_us']:>7.1f} {r['p90_us']:>7.1f} "
               f"{r['ratio_vs_stepSimulation']:>9.2f} {r['rtf_bound']:>9.1f}")
     print(f"python {platform.python_version()} on {platform.machine()}, "
           f"command: {' '.join(['benchmarks/sim_step.py', *sys.argv[1:]])}")

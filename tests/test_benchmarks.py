@@ -154,7 +154,8 @@ def check_sim_step(rows: list[dict[str, Any]]) -> None:
     # --tiny: 300 timed steps per case.
     assert [r["case"] for r in rows] == ["position/track", "position/hold", "torque",
                                          "contact.step", "arm.state()", "world.step()",
-                                         "stepSimulation", "position/free"]
+                                         "stepSimulation", "record: validated",
+                                         "record: servo", "position/free"]
     for r in rows:
         assert r["steps"] == 300
         assert measured(r["median_us"]) and r["p10_us"] <= r["median_us"] <= r["p90_us"]
