@@ -73,6 +73,25 @@ def _half_width(profile: NDArray[np.float64]) -> float:
     return 2.0 * ((k - 1) + (a - 0.5) / (a - b))
 
 
+def _max_lag(n: int) -> int:
+    """The largest autocorrelation lag :func:`speckle_size_px` needs on an ``n``-pixel patch:
+    a full width at half maximum below ``n / 4`` (the widest accepted) crosses half the
+    maximum by lag ``n // 8``; one more lag tells a wider profile from it."""
+    return n // 8 + 1
+
+
+def _row_autocorrelation(z: NDArray[np.float64], lags: int) -> NDArray[np.float64]:
+    """(lags + 1,) sums over the rows of ``z`` of their 1-D autocorrelations (no wrap-around)
+    at lags 0…``lags``: each row is followed by ``lags`` zeros and the rows are joined, so one
+    1-D correlation of the joined rows with themselves gives every lag (a product across a row
+    end always takes a zero)."""
+    rows, n = z.shape
+    padded = np.zeros((rows, n + lags))
+    padded[:, :n] = z
+    flat = padded.ravel()
+    return np.asarray(np.correlate(flat, flat[: flat.size - lags], "valid"), np.float64)
+
+
 def _median_index(counts: NDArray[np.intp]) -> int:
     """``int(np.median(i))`` over the indices i of a sample holding ``counts[i]`` copies of
     each (the valid pixels' median row or column, from their projection)."""
@@ -108,17 +127,20 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_] | None,
     """
     h, w = image.shape
     n = int(min(patch_px, h, w))
-    coarse = image[::4, ::4] > 0 if valid is None else valid[::4, ::4]
-    rows = np.count_nonzero(coarse, axis=1)
+    coarse = np.ascontiguousarray(image[::4, ::4] > 0 if valid is None else valid[::4, ::4])
+    # Valid pixels per coarse row and column (cv2.reduce: a few times cheaper than numpy's).
+    rows = cv2.reduce(coarse.view(np.uint8), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
     if not rows.any():
         return None
     cy = _median_index(rows) * 4
-    cx = _median_index(np.count_nonzero(coarse, axis=0)) * 4
+    cx = _median_index(cv2.reduce(coarse.view(np.uint8), 0, cv2.REDUCE_SUM,
+                                  dtype=cv2.CV_32S).ravel()) * 4
     y0 = min(max(cy - n // 2, 0), h - n)
     x0 = min(max(cx - n // 2, 0), w - n)
     patch = image[y0:y0 + n, x0:x0 + n].astype(np.float32)
     ok = (patch > 0) if valid is None else valid[y0:y0 + n, x0:x0 + n]
-    if ok.mean() < MIN_VALID_SHARE:
+    valid_count = int(np.count_nonzero(ok))
+    if valid_count < MIN_VALID_SHARE * ok.size:
         return None
     # Remove the local mean (a box of half the patch): an organ edge or a lesion in the patch
     # would otherwise widen the autocorrelation far beyond the speckle.
@@ -129,15 +151,15 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_] | None,
     den = cv2.boxFilter(okf, -1, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
     local = num / np.maximum(den, 1.0)
     z = np.where(ok, patch - local, 0.0).astype(np.float64)
-    # Only the autocorrelation's zero-lag row and column are used: the lateral (axial) one is
-    # the sum over rows (columns) of the 1-D autocorrelations, each by FFT with zero padding
-    # to 2n (linear, not circular) — the same numbers as the 2-D autocorrelation's axes.
-    lateral = np.fft.irfft(np.abs(np.fft.rfft(z, 2 * n, axis=1)) ** 2, 2 * n, axis=1)
-    axial = np.fft.irfft(np.abs(np.fft.rfft(z, 2 * n, axis=0)) ** 2, 2 * n, axis=0)
-    ac_x = lateral[:, : n // 2].sum(axis=0)
-    ac_y = axial[: n // 2, :].sum(axis=1)
-    if ac_x[0] < min_std_grey**2 * ok.sum():
+    # Only the autocorrelation's zero-lag row and column are used, and only up to the lag at
+    # which a width reaches the n/4 limit below (a wider one is rejected whatever its value):
+    # each lag k is one sum of products of the patch with itself shifted by k, along x
+    # (lateral) or y (axial) — the same numbers as the 2-D autocorrelation's axes.
+    lags = _max_lag(n)
+    ac_x = _row_autocorrelation(z, lags)
+    if ac_x[0] < min_std_grey**2 * valid_count:
         return None  # no texture: a noiseless image
+    ac_y = _row_autocorrelation(z.T, lags)
     size = _half_width(ac_x / ac_x[0]), _half_width(ac_y / ac_x[0])
     if max(size) >= n / 4 or size[0] * size[1] >= (n / 8) ** 2:
         return None  # wider than the local-mean removal lets speckle be: structure

@@ -263,3 +263,31 @@ def test_profiles_and_refits_per_frame_are_capped_on_worst_case_frames(monkeypat
     autobiopsy.create("detector", "cht-cir", max_candidates=40, max_refined=20,
                       max_edge_fraction=1.0).detect(UltrasoundFrame(image=_worst_case_images()[0]))
     assert counts["profiles"] > cfg.max_candidates + 5 * cfg.max_refined
+
+
+def test_row_autocorrelation_is_the_sum_of_the_rows_autocorrelations():
+    """The lag sums behind the speckle widths: each row's own autocorrelation (no product
+    across a row end), summed over the rows, at every lag up to the one asked for."""
+    from autobiopsy.plugins.detection.scale import _max_lag, _row_autocorrelation
+
+    z = np.random.default_rng(5).normal(size=(64, 64))
+    lags = _max_lag(64)
+    full = sum(np.correlate(row, row, "full")[63:63 + lags + 1] for row in z)
+    assert _row_autocorrelation(z, lags) == pytest.approx(full, rel=1e-12, abs=1e-9)
+    assert _row_autocorrelation(z.T, lags)[1] == pytest.approx(float((z[1:] * z[:-1]).sum()))
+
+
+@pytest.mark.parametrize(("sigma_y", "axial"), [(5.0, 14.2), (6.0, None)])
+def test_speckle_wider_than_a_quarter_patch_is_structure(sigma_y, axial):
+    """The lags stop at the widest accepted width (16 px on 64): axially stretched texture
+    just below it is measured (14.2 px), just above it (about 17 px) it is rejected as
+    structure, its half maximum lying beyond the last lag."""
+    rng = np.random.default_rng(4)
+    field = cv2.GaussianBlur(rng.normal(0.0, 1.0, (512, 512)), (0, 0), sigmaX=0.8,
+                             sigmaY=sigma_y)
+    img = np.clip(128 + field / field.std() * 30, 1, 255).astype(np.uint8)
+    size = speckle_size_px(img, np.ones(img.shape, bool))
+    if axial is None:
+        assert size is None
+    else:
+        assert size is not None and size[1] == pytest.approx(axial, abs=0.05)
