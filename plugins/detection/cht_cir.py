@@ -67,7 +67,7 @@ from autobiopsy.plugins.detection.circle_pipeline import (
 )
 from autobiopsy.plugins.detection.config import ChtCirConfig
 from autobiopsy.plugins.detection.refine import refine_circle
-from autobiopsy.plugins.detection.rings import BIN_PX, radial_profile
+from autobiopsy.plugins.detection.rings import BIN_PX, RadialProfile, radial_profile
 
 
 def cir_margins(prep: Prepared, c: Candidate, delta: float) -> tuple[float, float]:
@@ -120,6 +120,57 @@ def best_radius(prep: Prepared, x: float, y: float, r: float, delta: float, lo: 
     m = np.where(np.isfinite(m), m, -np.inf)
     i = int(np.argmax(m))
     return Candidate(x, y, float(k[i] * BIN_PX), prof), float(m[i])
+
+
+def best_radii(prep: Prepared, circles: list[tuple[float, float, float]], delta: float,
+               lo: float, hi: float, r_min: float, r_max: float
+               ) -> list[tuple[Candidate, float]]:
+    """:func:`best_radius` of every circle (x, y, r) (working pixels): the same candidates and
+    margins, bit for bit, with one radial profile per circle but the margins of all circles
+    at all their radii computed in one vectorised pass (a frame's dozen Hough circles
+    otherwise pay a dozen rounds of small array operations)."""
+    if not circles:
+        return []
+    d = max(round(delta / BIN_PX), 1)
+    profs: list[RadialProfile] = []
+    k0 = np.empty(len(circles), np.intp)
+    k1 = np.empty(len(circles), np.intp)
+    for i, (x, y, r) in enumerate(circles):
+        a, b = max(lo * r, r_min), max(min(hi * r, r_max), r)
+        prof = radial_profile(prep.level, prep.valid, (x, y), b + 2.0 * delta)
+        profs.append(prof)
+        k0[i] = max(round(a / BIN_PX), 1)
+        k1[i] = min(round(b / BIN_PX), prof.sums.shape[1] - 1 - 2 * d)
+    width = max(p.sums.shape[1] for p in profs)
+    s = np.full((len(profs), width), np.nan)
+    n = np.full((len(profs), width), np.nan)
+    for i, p in enumerate(profs):
+        s[i, : p.sums.shape[1]] = p.sums[0]
+        n[i, : p.counts.shape[1]] = p.counts[0]
+    span = int(max((k1 - k0).max(), 0)) + 1
+    k = k0[:, None] + np.arange(span)[None, :]
+    used = k <= k1[:, None]
+    k = np.where(used, k, np.minimum(k0, k1)[:, None])  # any in-range index, masked below
+    k = np.maximum(k, 0)
+
+    def at(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(a, idx, axis=1)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc0, disc1 = at(s, k) / at(n, k), at(s, k + d) / at(n, k + d)
+        ring1 = (at(s, k + d) - at(s, k)) / (at(n, k + d) - at(n, k))
+        ring2 = (at(s, k + 2 * d) - at(s, k + d)) / (at(n, k + 2 * d) - at(n, k + d))
+        m = np.minimum(prep.db(disc0) - prep.db(ring1), prep.db(disc1) - prep.db(ring2))
+    m = np.where(np.isfinite(m) & used, m, -np.inf)
+    best = np.argmax(m, axis=1)
+    out: list[tuple[Candidate, float]] = []
+    for i, ((x, y, r), prof) in enumerate(zip(circles, profs, strict=True)):
+        if k1[i] < k0[i]:
+            out.append((Candidate(x, y, r, prof), float("-inf")))
+        else:
+            j = int(best[i])
+            out.append((Candidate(x, y, float(k[i, j] * BIN_PX), prof), float(m[i, j])))
+    return out
 
 
 def passes_cir(prep: Prepared, c: Candidate, delta: float, cfg: ChtCirConfig) -> bool:
@@ -229,8 +280,7 @@ class ChtCirDetector(CircleDetector):
         circles = hough_circles(prep, cfg)
         if cfg.hough_overlap is not None:
             circles = distinct_circles(circles, cfg.hough_overlap)
-        return [best_radius(prep, x, y, r, delta, lo, hi, r_min, r_max)[0]
-                for x, y, r in circles]
+        return [c for c, _ in best_radii(prep, circles, delta, lo, hi, r_min, r_max)]
 
     @staticmethod
     def _radius_range(prep: Prepared) -> tuple[float, float]:

@@ -15,8 +15,8 @@ import pytest
 import autobiopsy
 from autobiopsy.errors import ConfigError
 from autobiopsy.model import UltrasoundFrame
-from autobiopsy.plugins.detection.cht_cir import best_radius, cir_margins
-from autobiopsy.plugins.detection.circle_pipeline import make_candidate, prepare
+from autobiopsy.plugins.detection.cht_cir import best_radii, best_radius, cir_margins
+from autobiopsy.plugins.detection.circle_pipeline import hough_circles, make_candidate, prepare
 from tests.detection import synth
 
 SET = Path(__file__).resolve().parents[2] / "datasets" / "us_pymust"
@@ -59,6 +59,27 @@ def test_best_radius_recovers_a_misjudged_hough_radius():
     assert best.r * prep.scale == pytest.approx(r_px, rel=0.1)
     assert min(cir_margins(prep, best, delta)) == pytest.approx(m)
     assert m > min(cir_margins(prep, c, delta)) + 1.0
+
+
+@pytest.mark.parametrize("polarity", ["hyperechoic", "hypoechoic"])
+def test_best_radii_are_best_radius_of_each_circle(polarity):
+    """The batched pre-screen gives each Hough circle of a shipped frame (and circles off the
+    image or at its corner) the same radius, margin and profile as :func:`best_radius`."""
+    det = autobiopsy.create("detector", "cht-cir", polarity=polarity)
+    f, _ = shipped(3)
+    prep = prepare(f.image, det.config, SPACING)
+    delta = prep.lengths.delta_px / prep.scale
+    lo, hi = prep.lengths.min_radius_px / prep.scale, prep.lengths.max_radius_px / prep.scale
+    circles = hough_circles(prep, det.config) + [(2.0, 3.0, 6.0), (300.0, 10.0, 8.0),
+                                                  (128.0, 128.0, 0.1)]
+    assert len(circles) > 6
+    batch = best_radii(prep, circles, delta, 0.6, 1.8, lo, hi)
+    for (x, y, r), (c, m) in zip(circles, batch, strict=True):
+        one, m1 = best_radius(prep, x, y, r, delta, 0.6, 1.8, lo, hi)
+        assert (c.x, c.y, c.r) == (one.x, one.y, one.r)
+        assert m == m1
+        assert np.array_equal(c.profile.sums, one.profile.sums)
+    assert best_radii(prep, [], delta, 0.6, 1.8, lo, hi) == []
 
 
 @pytest.mark.parametrize(("switch", "frames"), [
