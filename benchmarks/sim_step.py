@@ -117,8 +117,9 @@ def run(steps: int, seed: int) -> dict[str, list[float]]:
         c = world.client
         res["stepSimulation"] = _time(lambda k: p.stepSimulation(physicsClientId=c), None, steps)
         sample = arm._sample()
-        res["record: validated"] = _time(lambda k: sample.validated(), None, steps)
-        res["record: servo"] = _time(lambda k: sample.record(), None, steps)
+        if hasattr(sample, "validated"):  # (absent before the servo's model_construct path)
+            res["record: validated"] = _time(lambda k: sample.validated(), None, steps)
+            res["record: servo"] = _time(lambda k: sample.record(), None, steps)
     finally:
         arm.close()
         world.close()
