@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from autobiopsy.calibration.apply import time_offset_s
+from autobiopsy.devices import Capability
 from autobiopsy.engine.steps.base import Step, StepContext
 from autobiopsy.imaging import detections_to_points
 from autobiopsy.model import ContactSummary, MotionResult, UltrasoundFrame
@@ -15,8 +16,8 @@ from autobiopsy.model import ContactSummary, MotionResult, UltrasoundFrame
 
 def acquire(ctx: StepContext, index: int) -> tuple[UltrasoundFrame, Any]:
     """One US frame stamped with the probe pose from the arm's kinematics and the nominal
-    tool (``T_B^U = T_B^E · T_E^U``), its index, and contact (the device's, else the arm's).
-    Returns the frame and the arm state read with it.
+    tool (``T_B^U = T_B^E · T_E^U``), its index, and contact (the device's, else the arm's,
+    else :func:`force_contact`). Returns the frame and the arm state read with it.
 
     With a calibrated time offset δ < 0 (frames show the probe −δ before their timestamp,
     ``rig.calibration``), the controller first holds the probe for −δ, so the frame paired
@@ -33,9 +34,26 @@ def acquire(ctx: StepContext, index: int) -> tuple[UltrasoundFrame, Any]:
         **dict(frame),
         "probe_pose": arm.tool.probe_pose(st.flange_pose),
         "index": index,
-        "in_contact": frame.in_contact if frame.in_contact is not None else st.in_contact,
+        "in_contact": (frame.in_contact if frame.in_contact is not None
+                       else st.in_contact if st.in_contact is not None
+                       else force_contact(arm, st, ctl)),
     })
     return stamped, st
+
+
+def force_contact(arm: Any, state: Any, controller: Any) -> bool | None:
+    """Skin contact inferred from the measured force when neither the probe nor the arm
+    reports it (PLUS and the KST server do not): the force along the probe axis (the wrench's
+    force, B, projected on U's z axis from the state's flange pose and the nominal tool;
+    pushing into the skin > 0, N) above the controller's ``contact_threshold_n`` — the rule
+    its force watchdog uses for the motions. None when the arm senses no force or the
+    controller sets no threshold."""
+    threshold = getattr(getattr(controller, "config", None), "contact_threshold_n", None)
+    if threshold is None or not arm.has(Capability.FORCE_SENSING):
+        return None
+    z_b = (np.asarray(state.flange_pose.matrix, dtype=float)[:3, :3]
+           @ np.asarray(arm.tool.T_E_U.matrix, dtype=float)[:3, 2])
+    return bool(-float(np.asarray(state.wrench, dtype=float)[:3] @ z_b) > float(threshold))
 
 
 class Scan(Step):
