@@ -42,6 +42,8 @@ devices:
     plugin: realsense
     params:
       source: world          # file:<the world's render>, opened afresh per capture, no warm-up
+      timeout_s: 30.0        # wall clock: a capture waits for the world's render (the world
+                             # stands still 0.3 s first; ~1 s of rendering on a loaded machine)
 stages:
   controller:
     plugin: impedance

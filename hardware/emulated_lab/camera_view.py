@@ -9,9 +9,11 @@ has stayed unchanged for ``still_s`` of wall time: the simulated camera
 arm's measured joints, seeded calibration error included) rendered into a one-frameset ``.db3``
 (depth as z16 counts of ``depth_scale_m``, as a D435i streams it), written beside the
 published path and moved onto it (``os.replace``: a reader sees the old file or the new one,
-never half of one). Every change of the world (a physics step, a guide move) removes the
-published file at once, under the lab's lock, before the device that changed it has its
-reply; so a file at the path always shows the world as it is now.
+never half of one); the lab's lock is held while PyBullet renders, not while the file is
+written, and a render of an instant the world has left meanwhile is dropped. Every change
+of the world (a physics step, a guide move) removes the published file at once, under the
+lab's lock, before the device that changed it has its reply; so a file at the path always
+shows the world as it is now.
 
 ``camera: realsense`` plays it with ``reopen: true`` (the world publishes that): each capture
 starts the pipeline afresh on the file as it then is, waiting for it while it is being
@@ -74,7 +76,7 @@ class LabCameraFrames:
 
     def __init__(self, world: SimWorld, lock: Any, path: str | Path,
                  settings: SimCameraConfig | None = None, depth_scale_m: float = 1e-4,
-                 still_s: float = 0.3, poll_s: float = 0.02,
+                 still_s: float = 1.0, poll_s: float = 0.02,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.world = world
         self.lock = lock
@@ -111,17 +113,23 @@ class LabCameraFrames:
         published yet; True when a file was written."""
         if not self._dirty or self.clock() - self._changed_at < self.still_s:
             return False
-        with self.lock:
+        with self.lock:  # the world must not move while PyBullet renders it
             if not self._dirty or self.clock() - self._changed_at < self.still_s:
                 return False
             if self.world.closed:
                 return False
+            since = self._changed_at
             cam = self._camera
             cam.close()
             cam.connect()  # a fresh world.rng("camera"): the first capture's depth errors
             capture = cam.capture()
-            tmp = self.path.with_name(f".{self.path.stem}-rendering.db3")
-            record_captures(tmp, [capture], depth_scale_m=self.depth_scale_m)
+        # writing the file (compression, SQLite) needs no world: the devices go on meanwhile
+        tmp = self.path.with_name(f".{self.path.stem}-rendering.db3")
+        record_captures(tmp, [capture], depth_scale_m=self.depth_scale_m)
+        with self.lock:
+            if not self._dirty or self._changed_at != since:  # it moved: not this instant
+                tmp.unlink(missing_ok=True)
+                return False
             os.replace(tmp, self.path)
             self._dirty = False
             self.renders += 1

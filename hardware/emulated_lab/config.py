@@ -83,12 +83,13 @@ class RealSenseRecordingConfig(Config):
         depth_scale_m: metres per z16 count (the D435i's ``depth_units``: 1 mm by default,
             settable down to 0.1 mm, which keeps the simulated depth's precision).
         still_s: wall time the world must stand still before it is rendered, s (longer than
-            the pauses of a scan between two frames, so a scan does not render the camera).
+            most of a scan's pauses between two frames, so a scan seldom renders the camera;
+            a capture waits this long).
     """
 
     camera: SimCameraConfig = Field(default_factory=SimCameraConfig)
     depth_scale_m: float = Field(default=1e-4, gt=0, le=0.01)
-    still_s: float = Field(default=0.3, ge=0, le=5)
+    still_s: float = Field(default=1.0, ge=0, le=10)
 
 
 class EmulatedLabConfig(WorldConfig):

@@ -35,8 +35,8 @@ def autobiopsy_components() -> list[ComponentSpec]:
         ComponentSpec(kind="world", name="emulated-lab",
                       config=f"{_PKG}.config:EmulatedLabConfig", factory=make_world,
                       summary="the PyBullet rig behind KST (loopback), Dynamixel (pty) and "
-                              "PLUS/OpenIGTLink (loopback) emulators and a RealSense .db3, "
-                              "for the four real adapters"),
+                              "PLUS/OpenIGTLink (loopback) emulators and a RealSense .db3 "
+                              "rendered at the arm's pose, for the four real adapters"),
         ComponentSpec(kind="arm", name="pybullet-kst", config=f"{_PKG}.config:KstTwinConfig",
                       factory=f"{_PKG}.twin:make_arm",
                       summary="simulated iiwa 7 in the KST's modes and periods (direct "

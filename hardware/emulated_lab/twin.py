@@ -176,6 +176,9 @@ class KstTwinArm(KstPeriods, Arm):
         robot = self.lab.robot
         q = robot.joints()
         robot.command(IDLE, q, (0.0, 0.0, 0.0))
+        # The KST arm re-initialises the server's joint set-point with a `jp_` before the
+        # session (the server does not reset joint 1's): one direct-servo period, held idle.
+        self.lab.advance(self.config.servo_period_s)
         robot.command(IMPEDANCE, q, (settings.stiffness_trans_n_per_m,
                                      settings.stiffness_rot_nm_per_rad,
                                      settings.stiffness_null))

@@ -158,6 +158,8 @@ class EmulatedLabWorld(SimWorld):
         if self.probe_frames is not None:
             log.info("emulated PLUS server: %d frames rendered, %d sent",
                      self.probe_frames.renders, self.probe_frames.sent)
+        if self.camera_frames is not None:
+            log.info("emulated RealSense: %d captures rendered", self.camera_frames.renders)
         if self.plus is not None:
             with contextlib.suppress(Exception):
                 self.plus.stop()

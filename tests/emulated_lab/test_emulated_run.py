@@ -3,8 +3,8 @@ with the four real adapters — KST, Dynamixel, PLUS/OpenIGTLink, RealSense from
 their emulators, backed by the one simulated world, served live to a plain pyigtl client as
 `--slicer` serves it; and the same short run on the simulated twin (`arm: pybullet-kst`, the
 simulated guide, camera and probe: same seed, world parameters, controller law and periods,
-no wire). The targets must be hit, the emulated errors close to the twin's (see
-TWIN_TOLERANCE_M: not the issue's 0.5 mm, and why), and the client must have received
+no wire). The targets must be hit, the emulated errors within the issue's 0.5 mm of the
+twin's (TWIN_TOLERANCE_M), and the client must have received
 IMAGE, TRANSFORM and POINT messages matching the run's frames and lesions.
 
 The scan is shortened as in `tests/test_end_to_end.py` (3 sweeps, two targets, nothing saved).
@@ -38,12 +38,13 @@ SHORT = {
 }
 PHANTOM = {"center_xy_m": [0.66, 0.0], "lesion_count": LESIONS,
            "lesion_diameter_range_m": list(DIAMETER_RANGE_M)}
-#: How far the emulated run's targeting errors may be from the twin's, m. Not the issue's
-#: 0.5 mm: sub-0.1 mm differences between the runs (the KST arm's idle `jp_` before an
-#: impedance session, the guide's bus-time polls, the camera recorded at the pose asked for)
-#: change which frames see a lesion's edge, and the centroids move by up to ~1 mm; measured
-#: in docs/hardware.md, "The emulated lab" (the frames over OpenIGTLink are exact).
-TWIN_TOLERANCE_M = 2e-3
+#: How far the emulated run's targeting errors may be from the twin's, m: the issue's 0.5 mm.
+#: Measured 0.18 / 0.17 mm (docs/hardware.md, "The emulated lab"): the camera renders at the
+#: reached pose and the twin holds idle for the KST arm's `jp_` before an impedance session;
+#: what remains (the guide's 1/4096-turn steps and bus-time polls, the probe's electronic
+#: noise drawn per instant by the PLUS emulator and per frame by the simulated probe) moves
+#: the lesion centroids by up to ~0.7 mm through which frames cut a lesion's edge.
+TWIN_TOLERANCE_M = 0.5e-3
 
 
 def _profile(tmp: Path, name: str, overrides: dict) -> Path:
@@ -145,9 +146,12 @@ def test_the_emulated_lab_completes_the_procedure_on_the_four_real_adapters(emul
                          ("ultrasound", "plus-igtl"), ("camera", "realsense")):
         assert report.components[slot].startswith(plugin), report.components
     # the frames came over the wire (the reader's host clock stamped each one); neither PLUS
-    # nor the KST server reports skin contact, so it is unknown: the force says it was kept
+    # nor the KST server reports skin contact: the engine infers it from the KST's force
+    # along the probe axis (the scan's frames are all taken pressing on the skin)
     assert report.frames > 0 and len(seen.frames) == report.frames
-    assert all(f.host_time_s is not None and f.in_contact is None for f in seen.frames)
+    assert all(f.host_time_s is not None and f.in_contact is not None for f in seen.frames)
+    assert report.frames_in_contact == sum(bool(f.in_contact) for f in seen.frames)
+    assert report.frames_in_contact >= 0.9 * report.frames
     assert report.contact.force_mean_n > 1.0
     errors = _truth(report)
     assert len(errors) == LESIONS, errors
