@@ -14,6 +14,9 @@ All lengths are working-resolution pixels.
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -22,24 +25,45 @@ FloatArray = NDArray[np.float64]
 
 RAYS_PER_DIRECTION = 4
 """Polar rays averaged into one edge direction."""
+TIE_PX = 1e-9
+"""Residuals (pixels) closer than this count as equal when the worst third is dropped."""
 
 
 def fit_circle(points: FloatArray) -> tuple[float, float, float] | None:
     """Algebraic least-squares circle (Kåsa) through points (N, 2); None if degenerate."""
     if len(points) < 3:
         return None
-    x, y = points[:, 0], points[:, 1]
-    A = np.column_stack([x, y, np.ones(len(x))])
-    b = x * x + y * y
-    try:  # normal equations of the 3-parameter linear fit (cheaper than lstsq)
-        sol = np.linalg.solve(A.T @ A, A.T @ b)
-    except np.linalg.LinAlgError:
+    return _fit(points[:, 0].tolist(), points[:, 1].tolist())
+
+
+def _fit(xs: list[float], ys: list[float]) -> tuple[float, float, float] | None:
+    """:func:`fit_circle` on coordinate lists, in plain floats (a dozen points: far cheaper
+    than array operations). The points are centred on their mean first, which decouples the
+    normal equations of ``u² + v² = p·u + q·v + c`` into a 2 × 2 system for (p, q) and
+    ``c = mean(u² + v²)`` — the same circle as the uncentred fit (the algebraic fit is
+    translation invariant), with less cancellation."""
+    n = len(xs)
+    if n < 3:
         return None
-    cx, cy = sol[0] / 2.0, sol[1] / 2.0
-    r2 = sol[2] + cx * cx + cy * cy
-    if not np.isfinite(r2) or r2 <= 0:
+    mx, my = math.fsum(xs) / n, math.fsum(ys) / n
+    u = [x - mx for x in xs]
+    v = [y - my for y in ys]
+    z = [a * a + b * b for a, b in zip(u, v, strict=True)]
+    suu = math.fsum(a * a for a in u)
+    svv = math.fsum(b * b for b in v)
+    suv = math.fsum(a * b for a, b in zip(u, v, strict=True))
+    suz = math.fsum(a * c for a, c in zip(u, z, strict=True))
+    svz = math.fsum(b * c for b, c in zip(v, z, strict=True))
+    det = suu * svv - suv * suv
+    if not det > 0.0:  # collinear (or coincident) points: no circle
         return None
-    return float(cx), float(cy), float(np.sqrt(r2))
+    p = (suz * svv - svz * suv) / det
+    q = (svz * suu - suz * suv) / det
+    cx, cy = p / 2.0, q / 2.0
+    r2 = math.fsum(z) / n + cx * cx + cy * cy
+    if not math.isfinite(r2) or r2 <= 0:
+        return None
+    return mx + cx, my + cy, math.sqrt(r2)
 
 
 def edge_points(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float, y: float,
@@ -75,19 +99,32 @@ def edge_points(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float, 
         mean = np.divide(num_d, den_d, out=np.full(num_d.shape, np.nan, np.float32),
                          where=den_d >= 0.5 * per)
     radii = np.arange(n_r) * (reach / n_r)  # warpPolar: column j at radius j·reach/n_r
-    drop = sign * (mean[:, :-2] - mean[:, 2:])  # drop across sample j + 1
-    centres = radii[1:-1]
-    window = (centres >= lo * r) & (centres <= hi * r)
-    if not window.any():
+    centres = radii[1:-1]  # the drop across sample j + 1
+    inside = np.flatnonzero((centres >= lo * r) & (centres <= hi * r))
+    if inside.size == 0:
         return np.zeros((0, 2))
-    drop = np.where(window[None, :] & np.isfinite(drop), drop, -np.inf)
+    j0, j1 = int(inside[0]), int(inside[-1]) + 1  # the window is a run of samples
+    drop = sign * (mean[:, j0:j1] - mean[:, j0 + 2:j1 + 2])
+    drop[~np.isfinite(drop)] = -np.inf
     best = np.argmax(drop, axis=1)
     value = drop[np.arange(directions), best]
     ok = np.isfinite(value) & (value > 0)
-    angles = (np.arange(directions) * per + (per - 1) / 2.0) * (2.0 * np.pi / n_a)
-    rho = centres[best]
-    pts = np.column_stack([x + rho * np.cos(angles), y + rho * np.sin(angles)])
+    cos, sin = _directions(directions, per)
+    rho = centres[best + j0]
+    pts = np.column_stack([x + rho * cos, y + rho * sin])
     return pts[ok]
+
+
+@lru_cache(maxsize=16)
+def _directions(directions: int, per: int) -> tuple[FloatArray, FloatArray]:
+    """Cosines and sines of the middle ray of each of ``directions`` directions of ``per``
+    polar rays (read-only)."""
+    n_a = directions * per
+    angles = (np.arange(directions) * per + (per - 1) / 2.0) * (2.0 * np.pi / n_a)
+    cos, sin = np.cos(angles), np.sin(angles)
+    cos.setflags(write=False)
+    sin.setflags(write=False)
+    return cos, sin
 
 
 def refine_circle(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float, y: float,
@@ -98,14 +135,19 @@ def refine_circle(level: NDArray[np.generic], valid: NDArray[np.bool_], x: float
     pts = edge_points(level, valid, x, y, r, sign, directions, lo, hi)
     if len(pts) < max(5, directions // 2):
         return None
-    fit = fit_circle(pts)
+    xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
+    fit = _fit(xs, ys)
     if fit is None:
         return None
-    resid = np.abs(np.hypot(pts[:, 0] - fit[0], pts[:, 1] - fit[1]) - fit[2])
-    keep = resid <= np.sort(resid)[(2 * len(resid)) // 3]
-    if keep.sum() >= 5:
-        fit = fit_circle(pts[keep]) or fit
+    resid = [abs(math.hypot(px - fit[0], py - fit[1]) - fit[2])
+             for px, py in zip(xs, ys, strict=True)]
+    # The best two thirds (and every point tied with the last of them: symmetric edge points
+    # often have residuals equal but for rounding, which would otherwise decide).
+    cut = sorted(resid)[(2 * len(resid)) // 3] + TIE_PX
+    keep = [i for i, e in enumerate(resid) if e <= cut]
+    if len(keep) >= 5:
+        fit = _fit([xs[i] for i in keep], [ys[i] for i in keep]) or fit
     cx, cy, rr = fit
-    if not (lo * r <= rr <= min(hi * r, r_max)) or np.hypot(cx - x, cy - y) > 0.5 * r:
+    if not (lo * r <= rr <= min(hi * r, r_max)) or math.hypot(cx - x, cy - y) > 0.5 * r:
         return None
     return cx, cy, rr
