@@ -55,6 +55,8 @@ lesion yields one detection per frame.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from autobiopsy.plugins.detection.circle_pipeline import (
@@ -84,13 +86,20 @@ def sector_passes(prep: Prepared, c: Candidate, delta: float, margin_db: float,
     ``margin_db`` below the wedges ``d < r`` and ``d < r + δ`` of the same sector and are mostly
     valid."""
     p = c.profile
-    w0 = prep.db(p.sector_means(0.0, c.r))
-    w1 = prep.db(p.sector_means(0.0, c.r + delta))
-    a1 = prep.db(p.sector_means(c.r, c.r + delta))
-    a2 = prep.db(p.sector_means(c.r + delta, c.r + 2.0 * delta))
-    ok = p.sector_valid_fractions(c.r, c.r + 2.0 * delta) >= min_valid_fraction
+    # The four means per sector [w0, w1, a1, a2] in one pass over the profile's columns: the
+    # same differences and quotients as RadialProfile.sector_means, elementwise.
+    cols = [p._index(x) for x in (0.0, c.r, c.r + delta, c.r + 2.0 * delta)]
+    hi_cols = [cols[1], cols[2], cols[2], cols[3]]
+    lo_cols = [cols[0], cols[0], cols[1], cols[2]]
+    n = p.counts[:, hi_cols] - p.counts[:, lo_cols]
+    s = p.sums[:, hi_cols] - p.sums[:, lo_cols]
+    means = prep.db(np.divide(s, n, out=np.full(n.shape, np.nan), where=n > 0))
+    t = p.totals[:, cols[3]] - p.totals[:, cols[1]]
+    valid = np.divide(p.counts[:, cols[3]] - p.counts[:, cols[1]], t, out=np.zeros(len(t)),
+                      where=t > 0)
+    ok = valid >= min_valid_fraction
     with np.errstate(invalid="ignore"):
-        ok &= (w0 - a1 >= margin_db) & (w1 - a2 >= margin_db)
+        ok &= (means[:, 0] - means[:, 2] >= margin_db) & (means[:, 1] - means[:, 3] >= margin_db)
     return ok
 
 
@@ -197,12 +206,15 @@ def passes_cir(prep: Prepared, c: Candidate, delta: float, cfg: ChtCirConfig) ->
     return bool(passed.sum() >= cfg.min_sector_fraction * p.n_sectors - 1e-9)
 
 
+@lru_cache(maxsize=8)
 def axial_sectors(n_sectors: int) -> np.ndarray:
     """Indices of the sectors whose middle lies within 45° of −y (towards the probe) or +y
     (along the beam)."""
     mids = -np.pi + (np.arange(n_sectors) + 0.5) * (2.0 * np.pi / n_sectors)
     off = np.abs(np.abs(mids) - np.pi / 2.0)
-    return np.flatnonzero(off <= np.pi / 4.0 + 1e-9)
+    out = np.flatnonzero(off <= np.pi / 4.0 + 1e-9)
+    out.setflags(write=False)
+    return out
 
 
 def distinct_circles(circles: list[tuple[float, float, float]], overlap: float

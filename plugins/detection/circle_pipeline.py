@@ -234,7 +234,12 @@ def prepare(image: NDArray[np.uint8], cfg: HoughConfig,
     valid = valid_region(small)
     work = small.copy()
     if not valid.all():
-        fill = float(small[valid].mean()) if valid.any() else 0.0
+        # The valid pixels' mean: their exact sum over their count, as numpy's mean of
+        # small[valid] (several times cheaper through OpenCV).
+        mask = valid.view(np.uint8)
+        count = cv2.countNonZero(mask)
+        total = cv2.sumElems(cv2.bitwise_and(small, small, mask=mask))[0]
+        fill = total / count if count else 0.0
         work[~valid] = round(fill)
     filled = work
     work = smooth(work, px.blur_sigma_px / s)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -184,3 +185,47 @@ def test_configs_validate_units_and_ranges():
     with pytest.raises(ValueError):
         ChtCirConfig(unknown_key=1)
     assert ChtCirConfig(polarity="hypoechoic").polarity == "hypoechoic"
+
+
+@pytest.mark.parametrize("polarity", ["hyperechoic", "hypoechoic"])
+def test_sector_passes_is_the_per_sector_cir_test(polarity):
+    """The one-pass sector test equals Eq. 4 per sector from the profile's own sector means
+    and valid fractions, on candidates around a lesion, its ring and the image border."""
+    img = lesion_and_echo_ring(4)
+    img[:, :30] = 0  # a border outside the imaged sector
+    cfg = ChtCirConfig(polarity=polarity)
+    prep = prepare(img, cfg)
+    delta = prep.lengths.delta_px / prep.scale
+    tested = 0
+    for x, y, r in [(85.0, 125.0, 20.0), (180.0, 125.0, 18.0), (12.0, 120.0, 15.0),
+                    (85.5, 124.0, 14.5), (130.0, 40.0, 25.0)]:
+        cand = make_candidate(prep, x, y, r, delta, cfg.sectors)
+        p = cand.profile
+        w0, w1 = prep.db(p.sector_means(0.0, r)), prep.db(p.sector_means(0.0, r + delta))
+        a1 = prep.db(p.sector_means(r, r + delta))
+        a2 = prep.db(p.sector_means(r + delta, r + 2.0 * delta))
+        vf = p.sector_valid_fractions(r, r + 2.0 * delta)
+        for margin in (0.0, 1.5, 4.0):
+            for least in (0.5, 0.9):
+                with np.errstate(invalid="ignore"):
+                    want = (vf >= least) & (w0 - a1 >= margin) & (w1 - a2 >= margin)
+                got = sector_passes(prep, cand, delta, margin, least)
+                assert np.array_equal(got, want)
+                tested += int(got.any()) + int(not got.all())
+    assert tested > 10  # both outcomes occur
+
+
+def test_invalid_pixels_are_filled_with_the_valid_mean():
+    """Outside the imaged sector the working image holds the rounded mean of the valid
+    pixels (so the sector border is no edge), inside it the downsampled image."""
+    img = lesion_and_echo_ring(5)
+    yy, xx = np.mgrid[0:512, 0:512]
+    img[np.hypot(xx - 256, yy + 100) > 560] = 0  # a convex sector's curved bottom
+    img[:, :40] = 0
+    prep = prepare(img, ChtCirConfig())
+    small = cv2.resize(img, (256, 256), interpolation=cv2.INTER_AREA)
+    assert prep.filled is not None
+    assert 0.2 < (~prep.valid).mean() < 0.5
+    mean = small[prep.valid].astype(np.float64).sum() / prep.valid.sum()
+    assert np.all(prep.filled[~prep.valid] == round(mean))
+    assert np.array_equal(prep.filled[prep.valid], small[prep.valid])
