@@ -65,6 +65,10 @@ class TimeOffsetConfig(Config):
         grid_step_s: the coarse grid's step; tolerance_s: the refinement's.
         window_px: half-size of the search window for the target around its predicted pixel.
         min_views: fewest frames with the target found.
+        max_rms_mm: largest spread of the lifted target at the best offset for a result: a
+            fixed point target lifted with the right offset gathers within ~0.1 mm on the
+            simulated rig; more means the frames did not track it (something brighter near
+            it, or a moving target) and the offset found means nothing.
     """
 
     target_m: tuple[float, float, float] = (0.64, 0.0, 0.15)
@@ -79,6 +83,7 @@ class TimeOffsetConfig(Config):
     tolerance_s: float = Field(default=1e-4, gt=0.0, le=0.01)
     window_px: float = Field(default=30.0, gt=5.0, le=512.0)
     min_views: int = Field(default=20, ge=5, le=10000)
+    max_rms_mm: float = Field(default=0.5, gt=0.0, le=100.0)
 
 
 @dataclass(frozen=True)
@@ -343,6 +348,12 @@ class TimeOffsetCalibrator(Calibrator):
                                    min_views=cfg.min_views)
         log.info("time offset: %.1f ms (spread %.2f -> %.2f mm over %d frames)",
                  1e3 * fit.offset_s, fit.rms_before_mm, fit.rms_after_mm, len(found))
+        if fit.rms_after_mm > cfg.max_rms_mm:
+            raise CalibrationError(
+                f"time-offset calibration: the target lifted at the best offset "
+                f"({1e3 * fit.offset_s:+.1f} ms) still spreads {fit.rms_after_mm:.2f} mm "
+                f"(max_rms_mm {cfg.max_rms_mm:g}): the frames did not track one fixed point "
+                f"target near target_m")
         return CalibrationResult(
             kind="time-offset", method="time-offset", time_offset_s=fit.offset_s,
             residual_before={"rms_mm": fit.rms_before_mm},

@@ -52,7 +52,7 @@ def test_time_offset_through_the_real_adapters_on_the_host_clock(tmp_path: Path)
         "world.params.errors={tissue_compression: 0.0}",
         "world.params.plus={still_s: 0.0}",  # frames of the moving probe too
         "stages.calibration=[{plugin: time-offset, params: {cycles: 1, min_views: 8, "
-        "search_s: 1.5, grid_step_s: 0.02}}]",
+        "search_s: 1.5, grid_step_s: 0.02, max_rms_mm: 10.0}}]",
         "stages.controller.params={stiffness_trans_n_per_m: 3000, "
         "stiffness_rot_nm_per_rad: 300, desired_force_n: 2.0, settle_time_s: 0.05}"])
     run = calibrate(profile, "time-offset", tmp_path / "cal.yaml")

@@ -39,3 +39,24 @@ def test_recovers_the_injected_latency_on_the_simulated_rig(latency_s: float) ->
     assert result.views.used >= config.min_views
     assert result.residual_after["rms_mm"] < 0.5
     assert result.residual_after["rms_mm"] <= result.residual_before["rms_mm"] + 1e-9
+
+
+def test_refuses_when_the_frames_do_not_track_the_bead() -> None:
+    """Seed 2's world (default error model, impedance control): the lifted target still spreads
+    1.36 mm at the best offset (18 ms for the injected 50: the frames did not track the bead
+    alone); the calibration refuses instead of writing that offset."""
+    from autobiopsy.errors import CalibrationError
+
+    config = TimeOffsetConfig()
+    registry = default_registry()
+    profile = load_profile("profiles/sim-calibration.yaml", registry, overrides=[
+        "seed=2", f"world.params.calibration.beads=[{{position_m: {list(config.target_m)}}}]"])
+    rig = build_rig(profile, registry)
+    try:
+        for dev in rig.devices():
+            dev.connect()
+        with pytest.raises(CalibrationError, match=r"still spreads 1\.\d+ mm \(max_rms_mm 0\.5\)"):
+            TimeOffsetCalibrator(config, BuildContext(seed=0)).calibrate(
+                rig, logging.getLogger("test"))
+    finally:
+        rig.close()
