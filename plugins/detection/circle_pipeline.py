@@ -369,18 +369,22 @@ def target_pixels(prep: Prepared, signal: NDArray[np.uint8], center_xy: tuple[fl
     y1 = min(int(np.floor(cy + radius_px)), h - 1)
     if x1 < x0 or y1 < y0:
         return np.zeros((0, 2), dtype=np.int32)
-    xs = np.arange(x0, x1 + 1, stride)
-    ys = np.arange(y0, y1 + 1, stride)
-    inside = ((xs[None, :] - cx) ** 2 + (ys[:, None] - cy) ** 2) <= radius_px**2
+    xs = np.arange(x0, x1 + 1, stride, dtype=np.int32)
+    ys = np.arange(y0, y1 + 1, stride, dtype=np.int32)
+    inside = ((xs - cx) ** 2)[None, :] + ((ys - cy) ** 2)[:, None] <= radius_px**2
     sh, sw = signal.shape
     wx = np.minimum(xs // prep.scale, sw - 1)
     wy = np.minimum(ys // prep.scale, sh - 1)
-    # The test on the working pixels the grid touches, then spread to the grid points.
+    # The test on the working pixels the grid touches, then spread to the grid points (one
+    # gather per axis).
     bx0, bx1, by0, by1 = int(wx[0]), int(wx[-1]) + 1, int(wy[0]), int(wy[-1]) + 1
     block = (signal[by0:by1, bx0:bx1] > threshold) & prep.valid[by0:by1, bx0:bx1]
-    ok = inside & block[np.ix_(wy - by0, wx - bx0)]
-    iy, ix = np.nonzero(ok)
-    return np.column_stack([xs[ix], ys[iy]]).astype(np.int32)
+    inside &= block.take(wy - by0, axis=0).take(wx - bx0, axis=1)
+    iy, ix = np.nonzero(inside)
+    out = np.empty((len(ix), 2), np.int32)
+    out[:, 0] = xs[ix]
+    out[:, 1] = ys[iy]
+    return out
 
 
 class CircleDetector(LesionDetector):

@@ -12,6 +12,7 @@ All quantities are in pixels of the image the profile is computed on.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -177,8 +178,8 @@ def radial_profile(
     q = 1.0 / CENTRE_STEP_PX
     cx, cy = round(float(center_xy[0]) * q) / q, round(float(center_xy[1]) * q) / q
     ix, iy = round(cx), round(cy)
-    reach = int(np.ceil(max_radius_px)) + 1
-    nbins = int(np.ceil((reach - 1) / BIN_PX)) + 1  # a function of reach: fewer geometries
+    reach = math.ceil(max_radius_px) + 1
+    nbins = math.ceil((reach - 1) / BIN_PX) + 1  # a function of reach: fewer geometries
     geo = _geometry(reach, cx - ix, cy - iy, nbins, n_sectors)
     x0, y0 = ix - reach, iy - reach
     cx0, cx1 = max(x0, 0), min(ix + reach + 1, w)
@@ -196,9 +197,9 @@ def radial_profile(
     else:
         whole = False
         sel, vals = sub_bins[sub_valid], patch[sub_valid]
+    # bincount's weighted sums are float64 already.
     sums = np.bincount(sel, weights=vals, minlength=geo.size).reshape(shape)[:, :nbins]
     if whole:  # every pixel of the patch is valid and inside the image: counts = totals
-        return RadialProfile(_cumulative(sums.astype(np.float64)), geo.totals, geo.totals)
+        return RadialProfile(_cumulative(sums), geo.totals, geo.totals)
     counts = np.bincount(sel, minlength=geo.size).reshape(shape)[:, :nbins]
-    return RadialProfile(_cumulative(sums.astype(np.float64)),
-                         _cumulative(counts.astype(np.float64)), geo.totals)
+    return RadialProfile(_cumulative(sums), _cumulative(counts.astype(np.float64)), geo.totals)
