@@ -15,7 +15,7 @@ the time offset sways the probe over a bead under the flat middle of the mannequ
 (``TimeOffsetConfig.target_m``).
 
 Resumable: each seed's calibration file keeps the kinds done, and each procedure run is
-written to ``OUT/runs/seed<S>_<with|without>.json`` as it ends; a rerun skips what exists.
+written to ``OUT/procedure/seed<S>_<with|without>.json`` as it ends; a rerun skips what exists.
 ``OUT/summary.json`` and the printed table are made from whatever is there.
 
 Run:  nice -n 10 .venv/bin/python benchmarks/calibration_effect.py [--seeds 0 1 2]
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     for noisy in ("autobiopsy",):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     out: Path = args.out
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    (out / "procedure").mkdir(parents=True, exist_ok=True)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()
     for seed in [] if args.report else args.seeds:
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         cal_file = out / f"calibration_seed{seed}.yaml"
         calibrate_seed(seed, cal_file, log)
         for label, overrides in (("without", []), ("with", [f"calibration={cal_file}"])):
-            path = out / "runs" / f"seed{seed}_{label}.json"
+            path = out / "procedure" / f"seed{seed}_{label}.json"
             if path.exists():
                 continue
             row = run_one(RUN_PROFILE, seed, None, overrides)
@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     for seed in args.seeds:
         runs = {}
         for label in ("without", "with"):
-            p = out / "runs" / f"seed{seed}_{label}.json"
+            p = out / "procedure" / f"seed{seed}_{label}.json"
             if p.exists():
                 runs[label] = json.loads(p.read_text())
         truth_path = out / f"truth_seed{seed}.json"

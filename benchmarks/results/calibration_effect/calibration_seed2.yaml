@@ -1,0 +1,75 @@
+# autobiopsy calibration file (autobiopsy calibrate); metres, radians, seconds
+date: '2026-12-15T14:04:28+00:00'
+profile: /work/main/profiles/sim-calibration.yaml
+results:
+  hand-eye:
+    kind: hand-eye
+    method: hand-eye
+    date: '2026-12-15T14:01:54+00:00'
+    T_E_C:
+    - [-0.9999397141650809, -0.010968472537658962, 0.0005105346675924443, -0.001535431883107912]
+    - [0.010968382808266348, -0.9999398295969529, -0.00017822510457748066, -0.09484518559779725]
+    - [0.0005124588056808053, -0.00017261462045720276, 0.9999998537950718, 0.05908069658150325]
+    - [0.0, 0.0, 0.0, 1.0]
+    residual_before: {reprojection_rms_px: 3.2966547996414146, board_spread_mm: 1.9824481466041741}
+    residual_after: {reprojection_rms_px: 0.22593720241064177, board_spread_mm: 0.2268870852516029}
+    views:
+      used: 12
+      rejected: 0
+      reasons: []
+    extra:
+      change_mm: 5.165122778794913
+      change_deg: 0.6292205054241435
+      board_origin_b_m: [0.39503995492625515, -0.32493863120561717, 0.00047883695506751195]
+  probe:
+    kind: probe
+    method: probe
+    date: '2026-12-15T14:02:40+00:00'
+    T_E_U:
+    - [-0.9999969047266711, 0.0019927965255009754, -0.0014897312122044678, 0.0009156189848950006]
+    - [-0.001993945960755279, -0.9999977152631047, 0.0007704856103539244, 3.3980229783761344e-05]
+    - [-0.0014881923875133415, 0.0007734536690235508, 0.9999985935254306, 0.17906857373940954]
+    - [0.0, 0.0, 0.0, 1.0]
+    residual_before: {bead_rms_mm: 0.3399446101593657}
+    residual_after: {bead_rms_mm: 0.11664711926924007}
+    views:
+      used: 14
+      rejected: 2
+      reasons: ['view 8: bead not seen in the sweep', 'view 14: an outlier (8.90 mm from its bead after
+          the fit)']
+    extra:
+      change_mm: 1.3065479939266753
+      change_deg: 0.1492606042279599
+      beads_b_m: [0.6799803910424455, -0.1600884690929862, 0.16314934855419827, 0.6799344469409153, -0.13007081408431678,
+        0.12911697501049454]
+  guide:
+    kind: guide
+    method: guide
+    date: '2026-12-15T14:04:28+00:00'
+    guide: {slope_px_per_rad: 76.5153370716694, intercept_px: 20.738717542348937, offset_rad: 0.008420237360427267}
+    residual_before: {rms_deg: 0.6151689310170656, rms_px: 1.4712475053673884}
+    residual_after: {rms_deg: 0.3816812014268984, rms_px: 0.9476082139067117}
+    views:
+      used: 11
+      rejected: 0
+      reasons: []
+    extra:
+      beta0_deg_per_px: 0.7306182391328482
+      beta1_deg: -14.301590648147547
+      fit_rms_px: 0.6664528757282321
+      angles_deg: [29.999999999999996, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0, 38.0, 39.0, 40.0]
+      entry_px: [62.00993748307951, 61.34339508968074, 62.257548072212764, 64.90636952481418, 66.76740203069063,
+        67.25907046515908, 69.51973785785373, 70.02409019954217, 70.9214987661122, 72.97245558330545,
+        74.29054356034224]
+  time-offset:
+    kind: time-offset
+    method: time-offset
+    date: '2026-12-15T14:01:47+00:00'
+    time_offset_s: -0.017995601175384707
+    residual_before: {rms_mm: 1.8228560266366909}
+    residual_after: {rms_mm: 1.3649785218642008}
+    views:
+      used: 60
+      rejected: 0
+      reasons: []
+    extra: {latency_ms: 17.995601175384706}
