@@ -611,6 +611,90 @@ def run_external(limit: int | None = None, worst: int = 10,
     return results
 
 
+BREAKDOWN_STAGES: tuple[tuple[str, str, str, int], ...] = (
+    # (label, module, function, depth): the functions of the shared front end and of the CIR
+    # test, by the module attribute the pipeline calls them through; depth 1 runs inside the
+    # depth-0 stage above it.
+    ("prepare (valid region, speckle, fill, blur)", "circle_pipeline", "prepare", 0),
+    ("speckle size", "circle_pipeline", "speckle_size_px", 1),
+    ("valid region", "circle_pipeline", "valid_region", 1),
+    ("Hough step", "cht_cir", "hough_circles", 0),
+    ("vote budget (Canny)", "circle_pipeline", "vote_threshold", 1),
+    ("best-radius profiles", "cht_cir", "best_radii", 0),
+    ("edge refits", "cht_cir", "refine_circle", 0),
+    ("sector profiles", "cht_cir", "make_candidate", 0),
+    ("CIR test", "cht_cir", "passes_cir", 0),
+    ("fine image (light blur)", "cht_cir", "fine_image", 0),
+    ("", "circle_pipeline", "fine_image", 0),
+    ("target pixels and I0", "circle_pipeline", "target_pixels", 0),
+    ("", "circle_pipeline", "adaptive_threshold", 0),
+)
+"""The stages :func:`stage_breakdown` times (an empty label adds to the stage above)."""
+
+
+def stage_breakdown(frames: list[UltrasoundFrame], repeats: int = 1) -> dict[str, Any]:
+    """Thread CPU per frame of ``cht-cir``'s stages (bright mode, defaults) on ``frames``:
+    each function of :data:`BREAKDOWN_STAGES` is wrapped, for this call only, to add up its
+    thread CPU; "other" is the rest of ``detect``. Returns, per stage, the median and mean
+    ms per frame and its share of the mean total."""
+    import importlib
+
+    det = autobiopsy.create("detector", "cht-cir")
+    det.detect(frames[0])  # warm-up
+    spent: dict[str, float] = {}
+    saved: list[tuple[Any, str, Any]] = []
+    label = ""
+    for name, module, func, _depth in BREAKDOWN_STAGES:
+        label = name or label
+        mod = importlib.import_module(f"autobiopsy.plugins.detection.{module}")
+        real = getattr(mod, func)
+
+        def timed(*a: Any, _real: Any = real, _label: str = label, **k: Any) -> Any:
+            c0 = time.thread_time()
+            try:
+                return _real(*a, **k)
+            finally:
+                spent[_label] = spent.get(_label, 0.0) + time.thread_time() - c0
+
+        saved.append((mod, func, real))
+        setattr(mod, func, timed)
+    per: dict[str, list[float]] = {}
+    try:
+        for _ in range(max(repeats, 1)):
+            for f in frames:
+                spent.clear()
+                c0 = time.thread_time()
+                det.detect(f)
+                total = time.thread_time() - c0
+                top = sum(v for (n, _, _, d) in BREAKDOWN_STAGES if n and d == 0
+                          for k, v in spent.items() if k == n)
+                for name, _, _, _ in BREAKDOWN_STAGES:
+                    if name:
+                        per.setdefault(name, []).append(spent.get(name, 0.0) * 1e3)
+                per.setdefault("other", []).append((total - top) * 1e3)
+                per.setdefault("total", []).append(total * 1e3)
+    finally:
+        for mod, func, real in saved:
+            setattr(mod, func, real)
+    mean_total = float(np.mean(per["total"]))
+    depth = {n: d for n, _, _, d in BREAKDOWN_STAGES if n}
+    return {"frames": len(frames), "repeats": max(repeats, 1),
+            "stages": [{"stage": k, "depth": depth.get(k, 0),
+                        "ms_median": float(np.median(v)), "ms_mean": float(np.mean(v)),
+                        "share_of_mean": float(np.mean(v)) / mean_total if mean_total else 0.0}
+                       for k, v in per.items()]}
+
+
+def print_breakdown(bd: dict[str, Any]) -> None:
+    print(f"cht-cir thread CPU per stage ({bd['frames']} frames x {bd['repeats']}, bright "
+          "mode; indented stages run inside the one above)")
+    print(f"{'stage':<46} {'median ms':>9} {'mean ms':>8} {'share':>6}")
+    for st in bd["stages"]:
+        name = ("  " * st["depth"]) + st["stage"]
+        print(f"{name:<46} {st['ms_median']:>9.3f} {st['ms_mean']:>8.3f} "
+              f"{st['share_of_mean']:>6.1%}")
+
+
 def print_external(results: dict[str, Any]) -> None:
     print(f"external set {results['set']}: {results['frames']} frames")
     print(f"{'detector':>8} {'polarity':>11} {'size':>5} {'dB':>5} {'lesions':>7} "
@@ -701,6 +785,9 @@ def main(argv: list[str] | None = None) -> int:
                          "keep theirs)")
     ap.add_argument("--repeats", type=int, default=1,
                     help="passes over the external + worst-case frames for the timing")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also print cht-cir's thread CPU per stage on the external + "
+                         "worst-case frames (--repeats passes)")
     ap.add_argument("--tiny", action="store_true",
                     help="own: one size, default noise, 6 frames; external: 8 frames and "
                          "5 worst-case frames")
@@ -743,6 +830,13 @@ def main(argv: list[str] | None = None) -> int:
         if not held["frames"]:
             print(f"no held-out set in {HELDOUT_DIR}", file=sys.stderr)
             status = 1
+    if args.breakdown:
+        frames = [ef.frame for ef in load_external(limit=8 if args.tiny else None)]
+        bd = stage_breakdown(frames + worst_case_frames(5 if args.tiny else 10, args.seed),
+                             repeats=args.repeats)
+        results["breakdown"] = bd
+        print()
+        print_breakdown(bd)
     results["load_average"] = {"start": load_start, "end": list(os.getloadavg())}
     print(f"\nload average (1, 5, 15 min): start {load_start[0]:.2f} {load_start[1]:.2f} "
           f"{load_start[2]:.2f}, end " + " ".join(f"{v:.2f}" for v in os.getloadavg())

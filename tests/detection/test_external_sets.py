@@ -291,3 +291,30 @@ def test_speckle_wider_than_a_quarter_patch_is_structure(sigma_y, axial):
         assert size is None
     else:
         assert size is not None and size[1] == pytest.approx(axial, abs=0.05)
+
+
+def test_stage_breakdown_accounts_for_detect_and_restores_the_pipeline():
+    """``benchmarks/detection.py --breakdown``: the top-level stages and "other" add up to the
+    whole ``detect``, nested stages fit inside their parent, and the timed wrappers are gone
+    afterwards (the detector is left as it was)."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("_bench_detection_breakdown",
+                                                  ROOT / "benchmarks" / "detection.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = bench
+    spec.loader.exec_module(bench)
+    modules = {"circle_pipeline": circle_pipeline, "cht_cir": cht_cir}
+    before = {(m, f): getattr(modules[m], f) for _, m, f, _ in bench.BREAKDOWN_STAGES}
+    bd = bench.stage_breakdown([f for f, _ in FRAMES[:3]])
+    stages = {s["stage"]: s for s in bd["stages"]}
+    top = [s for s in bd["stages"] if s["depth"] == 0 and s["stage"] != "total"]
+    assert sum(s["ms_mean"] for s in top) == pytest.approx(stages["total"]["ms_mean"])
+    assert stages["speckle size"]["ms_mean"] <= stages[
+        "prepare (valid region, speckle, fill, blur)"]["ms_mean"]
+    assert stages["vote budget (Canny)"]["ms_mean"] <= stages["Hough step"]["ms_mean"]
+    assert stages["Hough step"]["ms_mean"] > 0 and stages["best-radius profiles"]["ms_mean"] > 0
+    for (m, f), fn in before.items():
+        assert getattr(modules[m], f) is fn
