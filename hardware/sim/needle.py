@@ -3,9 +3,9 @@
 Moves are blocking and speed-limited, like the Dynamixel guide's profile moves: the driver
 updates the guide joints and the true needle in small steps (``update_period_s``) and lets
 simulated time pass between them — through the caller's ``wait(dt)`` when one is given (the
-engine passes ``lambda dt: controller.hold(arm, dt)``, so the arm's controller keeps running
-while the needle's forces push the probe), else by :meth:`SimWorld.advance` (the arm held in
-position).
+engine passes the controller's ``holder(arm)``, a ``controller.hold(arm, dt)`` per call that
+keeps its set-up across the move, so the arm's controller keeps running while the needle's
+forces push the probe), else by :meth:`SimWorld.advance` (the arm held in position).
 Homing drives the needle out (depth 0) and the guide to its mechanical stop at the lower end
 of its range, ``needle_guide.angle_min_rad``; commands before homing are refused.
 
