@@ -144,13 +144,18 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_] | None,
         return None
     # Remove the local mean (a box of half the patch): an organ edge or a lesion in the patch
     # would otherwise widen the autocorrelation far beyond the speckle.
-    okf = ok.astype(np.float32)
     k = (n // 2) | 1
-    num = cv2.boxFilter(patch * okf, -1, (k, k), normalize=False,
-                        borderType=cv2.BORDER_REFLECT)
-    den = cv2.boxFilter(okf, -1, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
-    local = num / np.maximum(den, 1.0)
-    z = np.where(ok, patch - local, 0.0).astype(np.float64)
+    if valid_count == ok.size:  # all valid (the usual case): every box holds k² pixels
+        local = cv2.boxFilter(patch, -1, (k, k), normalize=False,
+                              borderType=cv2.BORDER_REFLECT) / np.float32(k * k)
+        z = (patch - local).astype(np.float64)
+    else:
+        okf = ok.astype(np.float32)
+        num = cv2.boxFilter(patch * okf, -1, (k, k), normalize=False,
+                            borderType=cv2.BORDER_REFLECT)
+        den = cv2.boxFilter(okf, -1, (k, k), normalize=False, borderType=cv2.BORDER_REFLECT)
+        local = num / np.maximum(den, 1.0)
+        z = np.where(ok, patch - local, 0.0).astype(np.float64)
     # Only the autocorrelation's zero-lag row and column are used, and only up to the lag at
     # which a width reaches the n/4 limit below (a wider one is rejected whatever its value):
     # each lag k is one sum of products of the patch with itself shifted by k, along x
