@@ -131,11 +131,25 @@ def _check_frame(frame: UltrasoundFrame) -> NDArray[np.uint8]:
     return img
 
 
+_SECTORS: dict[tuple[int, int], tuple[NDArray[np.bool_], NDArray[np.bool_]]] = {}
+"""The last zero mask and valid region per image shape (:func:`valid_region`)."""
+
+
 def valid_region(image: NDArray[np.uint8]) -> NDArray[np.bool_]:
-    """Pixels carrying signal: everything but the zero-valued regions touching the border."""
+    """Pixels carrying signal: everything but the zero-valued regions touching the border
+    (read-only).
+
+    A stream's imaged sector does not change from frame to frame, so the region of the last
+    zero mask seen at this image shape is kept and reused when the frame's zero mask is the
+    same (the region depends on nothing else): the check costs a comparison, the flood fill
+    runs only when the geometry (or the zero pixels) change."""
     zero = image == 0
     if not zero.any():
         return np.ones(image.shape, dtype=bool)
+    key = (int(image.shape[0]), int(image.shape[1]))
+    last = _SECTORS.get(key)
+    if last is not None and np.array_equal(last[0], zero):
+        return last[1]
     # One flood fill from a zero-valued frame around the image reaches exactly the zero
     # regions that touch the border (4-connected).
     h, w = image.shape
@@ -143,7 +157,13 @@ def valid_region(image: NDArray[np.uint8]) -> NDArray[np.bool_]:
     canvas[1:-1, 1:-1] = ~zero  # 1 where there is signal, 0 where the image is 0
     mask = np.zeros((h + 4, w + 4), np.uint8)
     cv2.floodFill(canvas, mask, (0, 0), 2, 0, 0, 4)
-    return np.asarray(canvas[1:-1, 1:-1] != 2)
+    valid = np.asarray(canvas[1:-1, 1:-1] != 2)
+    zero.setflags(write=False)
+    valid.setflags(write=False)
+    if len(_SECTORS) >= 8:  # bounded: streams have one shape, tests a few
+        _SECTORS.clear()
+    _SECTORS[key] = (zero, valid)
+    return valid
 
 
 def smooth(image: NDArray[np.uint8], sigma_px: float) -> NDArray[np.uint8]:

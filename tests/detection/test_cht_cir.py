@@ -229,3 +229,35 @@ def test_invalid_pixels_are_filled_with_the_valid_mean():
     mean = small[prep.valid].astype(np.float64).sum() / prep.valid.sum()
     assert np.all(prep.filled[~prep.valid] == round(mean))
     assert np.array_equal(prep.filled[prep.valid], small[prep.valid])
+
+
+def test_valid_region_is_reused_while_the_sector_stays_and_redone_when_it_changes():
+    """The imaged sector is flood-filled once per geometry: a new frame with the same zero
+    pixels gets the same (read-only) region, a changed sector — or another image shape —
+    its own, equal to a fresh computation."""
+    from autobiopsy.plugins.detection import circle_pipeline
+
+    def fresh(img: np.ndarray) -> np.ndarray:
+        circle_pipeline._SECTORS.clear()
+        return circle_pipeline.valid_region(img).copy()
+
+    rng = np.random.default_rng(6)
+    yy, xx = np.mgrid[0:256, 0:256]
+    sector = np.hypot(xx - 128, yy + 60) < 300
+    sector &= np.abs(np.arctan2(xx - 128, yy + 60)) < 0.6
+    a = np.where(sector, rng.integers(1, 256, (256, 256)), 0).astype(np.uint8)
+    b = np.where(sector, rng.integers(1, 256, (256, 256)), 0).astype(np.uint8)
+    a[100:110, 100:110] = 0  # a dark hole inside the sector stays valid
+    b[100:110, 100:110] = 0
+    want = fresh(a)
+    assert want[105, 105] and not want[0, 0] and want.sum() < sector.sum() + 1
+    first = circle_pipeline.valid_region(a)
+    assert circle_pipeline.valid_region(b) is first  # same geometry: reused
+    assert not first.flags.writeable
+    narrower = np.where(np.abs(xx - 128) < 50, b, 0).astype(np.uint8)
+    got = circle_pipeline.valid_region(narrower)
+    assert got is not first and np.array_equal(got, fresh(narrower))
+    assert got.sum() < first.sum()
+    small = a[:128, :200].copy()
+    assert np.array_equal(circle_pipeline.valid_region(small), fresh(small))
+    assert circle_pipeline.valid_region(np.full((64, 64), 7, np.uint8)).all()
