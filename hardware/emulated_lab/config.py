@@ -116,3 +116,14 @@ class KstTwinConfig(Config):
 
     servo_period_s: float = Field(default=0.005, ge=0.001, le=0.1)
     impedance_period_s: float = Field(default=0.030, ge=0.001, le=0.2)
+
+
+class D435iTwinConfig(SimCameraConfig):
+    """Parameters of ``camera: pybullet-d435i``: the simulated camera's, plus the depth unit.
+
+    Attributes:
+        depth_unit_m: metres per z16 count (the D435i's ``depth_units``; the emulated lab's
+            RealSense streams 0.1 mm: ``realsense.depth_scale_m``).
+    """
+
+    depth_unit_m: float = Field(default=1e-4, gt=0, le=0.01)

@@ -1,5 +1,5 @@
-"""Registers ``world: emulated-lab`` and ``arm: pybullet-kst`` (entry point
-``autobiopsy.plugins``).
+"""Registers ``world: emulated-lab``, ``arm: pybullet-kst`` and ``camera: pybullet-d435i``
+(entry point ``autobiopsy.plugins``).
 
 Configs and factories are named by reference (``"module:attr"``): listing or validating
 imports only :mod:`~autobiopsy.hardware.emulated_lab.config`, never PyBullet or pinocchio.
@@ -41,4 +41,9 @@ def autobiopsy_components() -> list[ComponentSpec]:
                       factory=f"{_PKG}.twin:make_arm",
                       summary="simulated iiwa 7 in the KST's modes and periods (direct "
                               "servo step law, native impedance), no wire"),
+        ComponentSpec(kind="camera", name="pybullet-d435i",
+                      config=f"{_PKG}.config:D435iTwinConfig",
+                      factory=f"{_PKG}.camera_twin:make_camera",
+                      summary="simulated RGB-D camera with a D435i's z16 depth and the SDK's "
+                              "float32 deprojection (twin of camera: realsense)"),
     ]

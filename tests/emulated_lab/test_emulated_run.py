@@ -1,11 +1,11 @@
 """The whole procedure on the emulated lab (issue 10, done-when): `profiles/emulated-lab.yaml`
 with the four real adapters — KST, Dynamixel, PLUS/OpenIGTLink, RealSense from a `.db3` — on
 their emulators, backed by the one simulated world, served live to a plain pyigtl client as
-`--slicer` serves it; and the same short run on the simulated twin (`arm: pybullet-kst`, the
-simulated guide, camera and probe: same seed, world parameters, controller law and periods,
-no wire). The targets must be hit, the emulated errors within the issue's 0.5 mm of the
-twin's (TWIN_TOLERANCE_M), and the client must have received
-IMAGE, TRANSFORM and POINT messages matching the run's frames and lesions.
+`--slicer` serves it; and the same short run on the simulated twin (`arm: pybullet-kst`,
+`camera: pybullet-d435i`, the simulated guide and probe: same seed, world parameters,
+controller law and periods, the camera's z16 depth, no wire). The targets must be hit, the
+emulated errors within the issue's 0.5 mm of the twin's (TWIN_TOLERANCE_M), and the client
+must have received IMAGE, TRANSFORM and POINT messages matching the run's frames and lesions.
 
 The scan is shortened as in `tests/test_end_to_end.py` (3 sweeps, two targets, nothing saved).
 Each run is one module-scoped fixture, shared by the checks here.
@@ -39,11 +39,12 @@ SHORT = {
 PHANTOM = {"center_xy_m": [0.66, 0.0], "lesion_count": LESIONS,
            "lesion_diameter_range_m": list(DIAMETER_RANGE_M)}
 #: How far the emulated run's targeting errors may be from the twin's, m: the issue's 0.5 mm.
-#: Measured 0.18 / 0.17 mm (docs/hardware.md, "The emulated lab"): the camera renders at the
-#: reached pose and the twin holds idle for the KST arm's `jp_` before an impedance session;
-#: what remains (the guide's 1/4096-turn steps and bus-time polls, the probe's electronic
-#: noise drawn per instant by the PLUS emulator and per frame by the simulated probe) moves
-#: the lesion centroids by up to ~0.7 mm through which frames cut a lesion's edge.
+#: Measured 0.12 / 0.29 mm (docs/hardware.md, "The emulated lab"): the camera renders at the
+#: reached pose, the twin's camera (`pybullet-d435i`) delivers z16 depth as the RealSense
+#: does and the twin holds idle for the KST arm's `jp_` before an impedance session. What
+#: remains (the guide's 1/4096-turn steps and bus-time polls, the probe's electronic noise
+#: drawn per instant by the PLUS emulator and per frame by the simulated probe) moves the
+#: lesion centroids by ~0.3 mm through which frames cut a lesion's edge.
 TWIN_TOLERANCE_M = 0.5e-3
 
 
@@ -110,13 +111,14 @@ def emulated(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def twin_run(tmp_path_factory):
-    """The same short run simulated like for like: `arm: pybullet-kst` on `world: pybullet`
-    with the simulated guide, camera and probe."""
+    """The same short run simulated like for like: `arm: pybullet-kst` and `camera:
+    pybullet-d435i` on `world: pybullet` with the simulated guide and probe."""
     tmp = tmp_path_factory.mktemp("twin")
     path = _profile(tmp, "twin", {
         "world": {"plugin": "pybullet", "params": {"errors": "default", "phantom": PHANTOM}},
         "devices": {"arm": {"plugin": "pybullet-kst"}, "needle_driver": {"plugin": "pybullet"},
-                    "ultrasound": {"plugin": "pybullet"}, "camera": {"plugin": "pybullet"}},
+                    "ultrasound": {"plugin": "pybullet"},
+                    "camera": {"plugin": "pybullet-d435i"}},
     })
     return autobiopsy.run(path, out_dir=tmp / "twin")
 

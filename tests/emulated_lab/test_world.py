@@ -12,6 +12,8 @@ from autobiopsy.components import Registry
 from autobiopsy.context import BuildContext
 from autobiopsy.engine.rig import build_rig
 from autobiopsy.errors import ConfigError
+from autobiopsy.hardware.emulated_lab.camera_twin import D435iTwinCamera
+from autobiopsy.hardware.emulated_lab.config import D435iTwinConfig
 from autobiopsy.hardware.emulated_lab.probe import LabProbeFrames
 from autobiopsy.hardware.emulated_lab.twin import KstTwinArm, KstTwinConfig
 from autobiopsy.hardware.emulated_lab.world import EmulatedLabWorld
@@ -68,12 +70,16 @@ def test_bring_up_reports_all_four_real_adapters_on_their_emulators():
     assert reports["ultrasound"].describe["device"] == "Image_Reference"
 
 
-def _sim_capture_at(world: SimWorld, q: np.ndarray):
-    """What `camera: pybullet`'s first capture shows with the arm at ``q``, in a world like
-    ``world`` (the rig's own is not moved: that would draw force noise)."""
+def _sim_capture_at(world: SimWorld, q: np.ndarray, twin: bool = False):
+    """What `camera: pybullet`'s (``twin``: `camera: pybullet-d435i`'s) first capture shows
+    with the arm at ``q``, in a world like ``world`` (the rig's own is not moved: that would
+    draw force noise)."""
     with SimWorld(world.config.model_copy(update={"gui": False}), seed=world.seed) as other:
-        sim = SimDepthCamera(world.config.realsense.camera, BuildContext(slot="camera",
-                                                                         world=other))
+        ctx = BuildContext(slot="camera", world=other)
+        cfg = world.config.realsense.camera
+        sim = (D435iTwinCamera(D435iTwinConfig(**cfg.model_dump(),
+                                               depth_unit_m=world.config.realsense.depth_scale_m),
+                               ctx) if twin else SimDepthCamera(cfg, ctx))
         other.reset_arm(q)
         sim.connect()
         direct = sim.capture()
@@ -104,6 +110,11 @@ def test_the_realsense_shows_what_the_simulated_camera_sees_from_where_the_arm_i
         assert np.abs(played.depth - direct.depth).max() <= step / 2 + 1e-6
         np.testing.assert_allclose(played.intrinsics, direct.intrinsics, atol=1e-4)
     assert np.abs(moved.depth - first.depth).max() > 0.01  # it did see the move
+    # the twin camera (z16 depth, float32 deprojection) gives the played capture exactly
+    twin = _sim_capture_at(world, q, twin=True)
+    np.testing.assert_array_equal(twin.depth, moved.depth)
+    np.testing.assert_array_equal(twin.rgb, moved.rgb)
+    np.testing.assert_allclose(twin.cloud.points, moved.cloud.points, rtol=0, atol=1e-9)
 
 
 def test_probe_frames_are_rendered_once_the_world_stands_still(rig):
