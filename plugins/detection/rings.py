@@ -197,8 +197,9 @@ def radial_profile(
     else:
         whole = False
         sel, vals = sub_bins[sub_valid], patch[sub_valid]
-    # bincount's weighted sums are float64 already.
-    sums = np.bincount(sel, weights=vals, minlength=geo.size).reshape(shape)[:, :nbins]
+    # bincount's weighted sums are float64 already (asarray: no copy).
+    sums = np.asarray(np.bincount(sel, weights=vals, minlength=geo.size), np.float64
+                      ).reshape(shape)[:, :nbins]
     if whole:  # every pixel of the patch is valid and inside the image: counts = totals
         return RadialProfile(_cumulative(sums), geo.totals, geo.totals)
     counts = np.bincount(sel, minlength=geo.size).reshape(shape)[:, :nbins]

@@ -18,6 +18,7 @@ texture wider than 8 pixels (geometric mean) is taken for structure, not speckle
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -92,7 +93,7 @@ def _row_autocorrelation(z: NDArray[np.float64], lags: int) -> NDArray[np.float6
     return np.asarray(np.correlate(flat, flat[: flat.size - lags], "valid"), np.float64)
 
 
-def _median_index(counts: NDArray[np.intp]) -> int:
+def _median_index(counts: NDArray[np.integer[Any]]) -> int:
     """``int(np.median(i))`` over the indices i of a sample holding ``counts[i]`` copies of
     each (the valid pixels' median row or column, from their projection)."""
     c = np.cumsum(counts)
@@ -129,12 +130,14 @@ def speckle_size_px(image: NDArray[np.uint8], valid: NDArray[np.bool_] | None,
     n = int(min(patch_px, h, w))
     coarse = np.ascontiguousarray(image[::4, ::4] > 0 if valid is None else valid[::4, ::4])
     # Valid pixels per coarse row and column (cv2.reduce: a few times cheaper than numpy's).
-    rows = cv2.reduce(coarse.view(np.uint8), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+    rows = np.asarray(cv2.reduce(coarse.view(np.uint8), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S),
+                      np.int32).ravel()
     if not rows.any():
         return None
     cy = _median_index(rows) * 4
-    cx = _median_index(cv2.reduce(coarse.view(np.uint8), 0, cv2.REDUCE_SUM,
-                                  dtype=cv2.CV_32S).ravel()) * 4
+    cols = np.asarray(cv2.reduce(coarse.view(np.uint8), 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S),
+                      np.int32).ravel()
+    cx = _median_index(cols) * 4
     y0 = min(max(cy - n // 2, 0), h - n)
     x0 = min(max(cx - n // 2, 0), w - n)
     patch = image[y0:y0 + n, x0:x0 + n].astype(np.float32)
