@@ -127,3 +127,41 @@ class D435iTwinConfig(SimCameraConfig):
     """
 
     depth_unit_m: float = Field(default=1e-4, gt=0, le=0.01)
+
+
+class XmTwinConfig(Config):
+    """Parameters of ``needle_driver: pybullet-xm`` (the twin of ``dynamixel-ings`` on the
+    emulated lab): the emulated bus's mechanics and rate, and the adapter's move and homing
+    parameters (defaults: ``dynamixel-ings``'s, with the speeds of
+    ``profiles/emulated-lab.yaml``).
+
+    Attributes:
+        guide: the servos' IDs and mechanics and the guide's start angle (as the emulated
+            lab's ``guide``).
+        baud: the bus rate the bus time is charged at, bit/s.
+        angle_speed_rad_s, insertion_speed_m_s: move speeds (Profile Velocity), rad/s, m/s.
+        homing_speed_fraction: fraction of the move speed used to seek the stops.
+        current_limit_a, homing_current_a: Current Limit and the Goal Current while seeking a
+            stop, A.
+        homing_detect_fraction, homing_settle_polls: a stop is reached when the current is at
+            least this fraction of the homing current, velocity 0, this many polls.
+        homing_travel_m, homing_travel_rad: farthest a homing seek drives.
+        angle_tolerance_rad, depth_tolerance_m: in-position tolerances.
+        max_polls: polls after which a move or a homing seek fails (the twin has no wall
+            clock to time out on).
+    """
+
+    guide: GuideConfig = Field(default_factory=GuideConfig)
+    baud: int = Field(default=57600, gt=0)
+    angle_speed_rad_s: float = Field(default=1.0, gt=0, le=10)
+    insertion_speed_m_s: float = Field(default=0.01, gt=0, le=0.05)
+    homing_speed_fraction: float = Field(default=0.5, gt=0, le=1)
+    current_limit_a: float = Field(default=0.6, gt=0, le=0.91)
+    homing_current_a: float = Field(default=0.15, gt=0, le=0.91)
+    homing_detect_fraction: float = Field(default=0.8, gt=0, le=1)
+    homing_settle_polls: int = Field(default=3, ge=1, le=100)
+    homing_travel_m: float = Field(default=0.12, gt=0, le=0.5)
+    homing_travel_rad: float = Field(default=math.radians(90), gt=0, le=2 * math.pi)
+    angle_tolerance_rad: float = Field(default=math.radians(0.2), gt=0, le=0.1)
+    depth_tolerance_m: float = Field(default=2e-4, gt=0, le=0.005)
+    max_polls: int = Field(default=100_000, ge=10)

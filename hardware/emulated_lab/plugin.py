@@ -1,4 +1,5 @@
-"""Registers ``world: emulated-lab``, ``arm: pybullet-kst`` and ``camera: pybullet-d435i``
+"""Registers ``world: emulated-lab``, ``arm: pybullet-kst``, ``camera: pybullet-d435i`` and
+``needle_driver: pybullet-xm``
 (entry point ``autobiopsy.plugins``).
 
 Configs and factories are named by reference (``"module:attr"``): listing or validating
@@ -46,4 +47,10 @@ def autobiopsy_components() -> list[ComponentSpec]:
                       factory=f"{_PKG}.camera_twin:make_camera",
                       summary="simulated RGB-D camera with a D435i's z16 depth and the SDK's "
                               "float32 deprojection (twin of camera: realsense)"),
+        ComponentSpec(kind="needle_driver", name="pybullet-xm",
+                      config=f"{_PKG}.config:XmTwinConfig",
+                      factory=f"{_PKG}.twin_guide:make_needle_driver",
+                      summary="simulated guide on two emulated XC330-T288 servos, moved and "
+                              "polled as dynamixel-ings does on bus time (twin of "
+                              "needle_driver: dynamixel-ings), no wire"),
     ]

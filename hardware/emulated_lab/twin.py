@@ -79,8 +79,9 @@ class KstTwinArm(KstPeriods, Arm):
         world = self.world
         if world.closed:
             raise DeviceFault("the simulated world is closed", device=self.name)
-        lab = getattr(world, "lab", None)
-        self._lab = lab if isinstance(lab, EmulatedLab) else EmulatedLab(world)
+        from autobiopsy.hardware.emulated_lab.twin_guide import shared_lab
+
+        self._lab = shared_lab(world)  # the one lab clock `needle_driver: pybullet-xm` uses
         world.hold_arm()
         self._lab.robot.command(IDLE, self._lab.robot.joints(), (0.0, 0.0, 0.0))
         self._mode = None

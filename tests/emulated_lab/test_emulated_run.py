@@ -116,7 +116,7 @@ def twin_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("twin")
     path = _profile(tmp, "twin", {
         "world": {"plugin": "pybullet", "params": {"errors": "default", "phantom": PHANTOM}},
-        "devices": {"arm": {"plugin": "pybullet-kst"}, "needle_driver": {"plugin": "pybullet"},
+        "devices": {"arm": {"plugin": "pybullet-kst"}, "needle_driver": {"plugin": "pybullet-xm"},
                     "ultrasound": {"plugin": "pybullet"},
                     "camera": {"plugin": "pybullet-d435i"}},
     })
