@@ -1,5 +1,5 @@
-"""Registers ``world: emulated-lab``, ``arm: pybullet-kst``, ``camera: pybullet-d435i`` and
-``needle_driver: pybullet-xm``
+"""Registers ``world: emulated-lab``, ``arm: pybullet-kst``, ``camera: pybullet-d435i``,
+``needle_driver: pybullet-xm`` and ``ultrasound: pybullet-plus``
 (entry point ``autobiopsy.plugins``).
 
 Configs and factories are named by reference (``"module:attr"``): listing or validating
@@ -53,4 +53,9 @@ def autobiopsy_components() -> list[ComponentSpec]:
                       summary="simulated guide on two emulated XC330-T288 servos, moved and "
                               "polled as dynamixel-ings does on bus time (twin of "
                               "needle_driver: dynamixel-ings), no wire"),
+        ComponentSpec(kind="ultrasound", name="pybullet-plus",
+                      config="autobiopsy.hardware.sim.config:SimUltrasoundConfig",
+                      factory=f"{_PKG}.probe_twin:make_ultrasound",
+                      summary="simulated probe with the emulated PLUS server's per-instant "
+                              "noise and no contact flag (twin of ultrasound: plus-igtl)"),
     ]

@@ -117,7 +117,7 @@ def twin_run(tmp_path_factory):
     path = _profile(tmp, "twin", {
         "world": {"plugin": "pybullet", "params": {"errors": "default", "phantom": PHANTOM}},
         "devices": {"arm": {"plugin": "pybullet-kst"}, "needle_driver": {"plugin": "pybullet-xm"},
-                    "ultrasound": {"plugin": "pybullet"},
+                    "ultrasound": {"plugin": "pybullet-plus"},
                     "camera": {"plugin": "pybullet-d435i"}},
     })
     return autobiopsy.run(path, out_dir=tmp / "twin")
