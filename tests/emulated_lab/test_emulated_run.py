@@ -2,8 +2,9 @@
 with the four real adapters — KST, Dynamixel, PLUS/OpenIGTLink, RealSense from a `.db3` — on
 their emulators, backed by the one simulated world, served live to a plain pyigtl client as
 `--slicer` serves it; and the same short run on the simulated twin (`arm: pybullet-kst`,
-`camera: pybullet-d435i`, the simulated guide and probe: same seed, world parameters,
-controller law and periods, the camera's z16 depth, no wire). The targets must be hit, the
+`camera: pybullet-d435i`, `needle_driver: pybullet-xm`, `ultrasound: pybullet-plus`: same
+seed, world parameters, controller law and periods, the camera's z16 depth, the guide's
+counts and polls, the probe's per-instant noise, no wire). The targets must be hit, the
 emulated errors within the issue's 0.5 mm of the twin's (TWIN_TOLERANCE_M), and the client
 must have received IMAGE, TRANSFORM and POINT messages matching the run's frames and lesions.
 
@@ -39,12 +40,10 @@ SHORT = {
 PHANTOM = {"center_xy_m": [0.66, 0.0], "lesion_count": LESIONS,
            "lesion_diameter_range_m": list(DIAMETER_RANGE_M)}
 #: How far the emulated run's targeting errors may be from the twin's, m: the issue's 0.5 mm.
-#: Measured 0.12 / 0.29 mm (docs/hardware.md, "The emulated lab"): the camera renders at the
-#: reached pose, the twin's camera (`pybullet-d435i`) delivers z16 depth as the RealSense
-#: does and the twin holds idle for the KST arm's `jp_` before an impedance session. What
-#: remains (the guide's 1/4096-turn steps and bus-time polls, the probe's electronic noise
-#: drawn per instant by the PLUS emulator and per frame by the simulated probe) moves the
-#: lesion centroids by ~0.3 mm through which frames cut a lesion's edge.
+#: Measured 0.000 mm (docs/hardware.md, "The emulated lab"): with the guide's twin
+#: (`pybullet-xm`: whole counts, the adapter's polls on bus time) and the probe's
+#: (`pybullet-plus`: the PLUS emulator's per-instant noise) the two worlds run in lockstep
+#: (test_the_twin_runs_in_lockstep_with_the_emulated_lab).
 TWIN_TOLERANCE_M = 0.5e-3
 
 
@@ -111,16 +110,18 @@ def emulated(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def twin_run(tmp_path_factory):
-    """The same short run simulated like for like: `arm: pybullet-kst` and `camera:
-    pybullet-d435i` on `world: pybullet` with the simulated guide and probe."""
+    """The same short run simulated like for like on `world: pybullet` (`arm: pybullet-kst`,
+    `camera: pybullet-d435i`, `needle_driver: pybullet-xm`, `ultrasound: pybullet-plus`):
+    (report, frames the observer saw)."""
     tmp = tmp_path_factory.mktemp("twin")
+    seen = fakes.Seen()
     path = _profile(tmp, "twin", {
         "world": {"plugin": "pybullet", "params": {"errors": "default", "phantom": PHANTOM}},
         "devices": {"arm": {"plugin": "pybullet-kst"}, "needle_driver": {"plugin": "pybullet-xm"},
                     "ultrasound": {"plugin": "pybullet-plus"},
                     "camera": {"plugin": "pybullet-d435i"}},
     })
-    return autobiopsy.run(path, out_dir=tmp / "twin")
+    return autobiopsy.run(path, out_dir=tmp / "twin", registry=Registry(plugins=[seen])), seen
 
 
 def _truth(report) -> dict[int, float]:
@@ -164,7 +165,7 @@ def test_the_emulated_lab_completes_the_procedure_on_the_four_real_adapters(emul
 
 @pytest.mark.slow
 def test_the_emulated_errors_are_close_to_the_twins(emulated, twin_run):
-    report = emulated[0]
+    report, twin_run = emulated[0], twin_run[0]
     assert twin_run.status == "completed", (twin_run.failed_step, twin_run.error)
     # Every target both runs needled (a run may skip one whose confirmation image at the
     # reached pose shows no detection within the tolerance: a borderline, per-run outcome).
@@ -176,6 +177,27 @@ def test_the_emulated_errors_are_close_to_the_twins(emulated, twin_run):
             diffs.append(abs(err - near[0][1]))
     assert diffs, "no target needled in both runs"
     assert max(diffs) < TWIN_TOLERANCE_M, [round(d * 1e3, 3) for d in diffs]
+
+
+@pytest.mark.slow
+def test_the_twin_runs_in_lockstep_with_the_emulated_lab(emulated, twin_run):
+    # the same frames at the same instants of the world: the guide's bus time and the KST
+    # periods pass alike, the probe's noise is drawn per instant in both, numbers
+    # round-trip the wires exactly
+    (report, seen, _), (twin_report, twin_seen) = emulated, twin_run
+    assert len(seen.frames) == len(twin_seen.frames) == report.frames
+    for a, b in zip(seen.frames, twin_seen.frames, strict=True):
+        assert abs(a.timestamp - b.timestamp) < 1e-6, (a.index, a.timestamp, b.timestamp)
+        np.testing.assert_allclose(np.asarray(a.probe_pose.matrix),
+                                   np.asarray(b.probe_pose.matrix), atol=1e-9)
+        assert np.array_equal(a.image, b.image), a.index
+    errors = [(r.evaluator, r.error_m) for r in report.results]
+    twin_errors = [(r.evaluator, r.error_m) for r in twin_report.results]
+    assert [e[0] for e in errors] == [e[0] for e in twin_errors]
+    for (name, a_m), (_, b_m) in zip(errors, twin_errors, strict=True):
+        assert (a_m is None) == (b_m is None), name
+        if a_m is not None:
+            assert abs(a_m - b_m) < 1e-9, (name, a_m, b_m)  # the same to rounding
 
 
 @pytest.mark.slow

@@ -16,6 +16,7 @@ from autobiopsy.hardware.emulated_lab.camera_twin import D435iTwinCamera
 from autobiopsy.hardware.emulated_lab.config import D435iTwinConfig
 from autobiopsy.hardware.emulated_lab.probe import LabProbeFrames
 from autobiopsy.hardware.emulated_lab.twin import KstTwinArm, KstTwinConfig
+from autobiopsy.hardware.emulated_lab.twin_guide import XmTwinConfig, XmTwinNeedleDriver
 from autobiopsy.hardware.emulated_lab.world import EmulatedLabWorld
 from autobiopsy.hardware.igtl.source import PlusIgtlUltrasound
 from autobiopsy.hardware.kst.arm import KstArm
@@ -204,6 +205,36 @@ def test_the_twin_moves_like_the_kst_arm_on_the_emulated_lab():
             b = twin.servo_joint_positions(ramp(q0, k))
         np.testing.assert_allclose(a.q, b.q, atol=1e-12)
         np.testing.assert_allclose(a.wrench[:3], b.wrench[:3], atol=1e-6)
+    finally:
+        lab.close()
+        world.close()
+
+
+def test_the_twin_guide_moves_like_dynamixel_ings_on_the_emulated_lab():
+    """`needle_driver: pybullet-xm` on a plain world: the same lab time after each call (its
+    polls' bus time), the same whole-count angles and depths, as the adapter on the bus."""
+    lab = build_rig(load_profile(PROFILE), Registry())
+    world = SimWorld(WorldConfig(phantom={"center_xy_m": [0.66, 0.0]}, errors="default"),
+                     seed=lab.world.seed)
+    try:
+        dxl = lab.one("needle_driver")
+        twin = XmTwinNeedleDriver(XmTwinConfig(), BuildContext(seed=7, slot="needle_driver",
+                                                               world=world))
+        calls = [("connect", ()), ("home", ()), ("set_angle", (0.5,)), ("insert", (0.004,)),
+                 ("state", ()), ("retract", ()), ("set_angle", (0.3127,))]
+        for name, args in calls:
+            a, b = getattr(dxl, name)(*args), getattr(twin, name)(*args)
+            assert world.lab.steps == lab.world.lab.steps, name  # the same bus time
+            assert world.needle_state() == lab.world.needle_state(), name
+            if a is not None:
+                assert (a.angle_rad, a.depth_m, a.homed, a.moving) == (
+                    b.angle_rad, b.depth_m, b.homed, b.moving), name
+        # whole encoder counts: 0.3127 rad is not a count, the guide stops on the nearest one
+        count = 2 * np.pi / 4096
+        angle = world.needle_state()[0] - world.tool.needle_guide.angle_min_rad
+        assert angle == pytest.approx(round(angle / count) * count, abs=1e-12)
+        assert abs(world.needle_state()[0] - 0.3127) > 1e-6
+        assert world.lab.steps > 1000  # homing and four moves, ~20 ms of bus time a poll
     finally:
         lab.close()
         world.close()
