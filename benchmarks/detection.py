@@ -600,11 +600,15 @@ def run_external(limit: int | None = None, worst: int = 10,
     cir = next(s for s in results["scores"]
                if s["detector"] == "cht-cir" and s["polarity"] == "hyperechoic")
     t = results["timing"]["cht-cir/hyperechoic"]["cpu_all"]
+    big = cir["big"]
+    # None (printed n/a): a set without bright lesions >= 10 mm and no detection of one (the
+    # held-out frame has a dark lesion only) has no precision or recall to judge
+    judged = big["tp"] + big["fp"] + big["fn"] > 0
     results["criteria"] = {
         "cht-cir precision >= 0.95 (bright, >= 10 mm)":
-            cir["big"]["precision"] is not None and cir["big"]["precision"] >= 0.95,
+            (big["precision"] is not None and big["precision"] >= 0.95) if judged else None,
         "cht-cir recall >= 0.9 (bright, >= 10 mm)":
-            cir["big"]["recall"] is not None and cir["big"]["recall"] >= 0.9,
+            (big["recall"] is not None and big["recall"] >= 0.9) if judged else None,
         "cht-cir median <= 4 ms CPU (external + worst case)": t["ms_median"] <= 4.0,
         "cht-cir p95 <= 8 ms CPU (external + worst case)": t["ms_p95"] <= 8.0,
     }
@@ -727,7 +731,8 @@ def print_external(results: dict[str, Any]) -> None:
             f"{part} median {_fmt(v['ms_median'], '.2f')} p95 {_fmt(v['ms_p95'], '.2f')} "
             f"max {_fmt(v['ms_max'], '.2f')} ms" for part, v in t.items()))
     for name, ok in results.get("criteria", {}).items():
-        print(f"{'criterion':<22} {'PASS' if ok else 'FAIL'}  {name}")
+        verdict = "n/a " if ok is None else ("PASS" if ok else "FAIL")
+        print(f"{'criterion':<22} {verdict}  {name}")
 
 
 def _fmt(v: Any, spec: str) -> str:
