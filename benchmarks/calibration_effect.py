@@ -18,7 +18,7 @@ Resumable: each seed's calibration file keeps the kinds done, and each procedure
 written to ``OUT/procedure/seed<S>_<with|without>.json`` as it ends; a rerun skips what exists.
 ``OUT/summary.json`` and the printed table are made from whatever is there.
 
-Run:  nice -n 10 .venv/bin/python benchmarks/calibration_effect.py [--seeds 0 1 2]
+Run:  nice -n 10 .venv/bin/python benchmarks/calibration_effect.py [--seeds 0 1 2] [--tiny]
       [--out benchmarks/results/calibration_effect] [--report]
 """
 
@@ -151,13 +151,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/calibration_effect")
     ap.add_argument("--report", action="store_true",
                     help="only the table and summary.json from the files already there")
+    ap.add_argument("--json", type=Path, default=None, help="the summary, also written here")
+    ap.add_argument("--tiny", action="store_true",
+                    help="--report on the committed results of seeds 0-4, summary to --json only"
+                         " (runs nothing; the calibrations themselves are tested in "
+                         "tests/calibration)")
     args = ap.parse_args(argv)
+    if args.tiny:
+        args.report, args.seeds = True, [0, 1, 2, 3, 4]
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     log = logging.getLogger("calibration_effect")
     for noisy in ("autobiopsy",):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     out: Path = args.out
-    (out / "procedure").mkdir(parents=True, exist_ok=True)
+    if not args.tiny:
+        (out / "procedure").mkdir(parents=True, exist_ok=True)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip()
     for seed in [] if args.report else args.seeds:
@@ -215,8 +223,12 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(lines))
     for r in rows:
         print(f"seed {r['seed']}: {json.dumps(r['accuracy'])}")
-    (out / "summary.json").write_text(json.dumps({"commit": commit, "seeds": args.seeds,
-                                                  "rows": rows, "pooled": pooled}, indent=2))
+    summary = {"commit": commit, "seeds": args.seeds, "rows": rows, "pooled": pooled}
+    if not args.tiny:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if args.json is not None:
+        args.json.write_text(json.dumps({**summary, "tiny": args.tiny}, indent=2,
+                                        allow_nan=False))
     return 0
 
 

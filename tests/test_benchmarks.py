@@ -254,12 +254,26 @@ def check_controller(data: dict[str, Any]) -> None:
     assert all(len(v) == 2 and all(measured(x) for x in v) for v in data["times_us"].values())
 
 
+def check_calibration_effect(data: dict[str, Any]) -> None:
+    # --tiny: the table of the committed results (seeds 0-4), nothing run: 15 lesions needled
+    # without calibration, 14 with, the means docs/results.md quotes.
+    assert data["tiny"] and data["seeds"] == [0, 1, 2, 3, 4]
+    without, with_ = data["pooled"]["without"], data["pooled"]["with"]
+    assert (len(without), len(with_)) == (15, 14)
+    assert round(sum(without) / len(without), 2) == 2.20
+    assert round(sum(with_) / len(with_), 2) == 1.68
+    for row in data["rows"]:
+        acc = row["accuracy"]
+        assert acc["hand-eye"]["mm"] < 1.0 and acc["probe"]["mm"] < 1.0, row["seed"]
+
+
 CHECKS: dict[str, Callable[[Any], None]] = {
     "contact": check_contact, "controller": check_controller, "detection": check_detection,
     "end_to_end": check_end_to_end,
     "registration": check_registration, "sensors": check_sensors, "sim_step": check_sim_step,
     "kst": check_kst, "dynamixel": check_dynamixel, "igtl": check_igtl,
     "realsense": check_realsense, "nifti_atlas": check_nifti_atlas,
+    "calibration_effect": check_calibration_effect,
 }
 
 
