@@ -328,7 +328,8 @@ def test_contact_exits_nonzero_when_a_touchdown_misses_the_skin(monkeypatch, cap
     bench = load("contact")
     keys = ["force_mean_n", "force_sd_n", "force_min_n", "force_max_n", "out_of_contact_pct",
             "out_of_contact_time_pct", "frames_out_of_contact_pct", "tracking_error_mm",
-            "wall_s", "sim_s", "real_time_factor", "completed_pct"]
+            "wall_s", "sim_s", "real_time_factor", "completed_pct", "cpu_s",
+            "cpu_us_per_period"]
 
     def run_sweep(controller: str, error_mm: float, seed: int, *_: Any) -> dict[str, Any]:
         return {"controller": controller, "surface_error_mm": error_mm, "seed": seed,

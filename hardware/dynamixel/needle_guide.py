@@ -61,7 +61,8 @@ from autobiopsy.errors import (
     ProtocolError,
 )
 from autobiopsy.hardware.dynamixel import control_table as ct
-from autobiopsy.hardware.dynamixel.control_table import OperatingMode, Reg
+from autobiopsy.hardware.dynamixel.control_table import Reg
+from autobiopsy.hardware.dynamixel.guide_motion import GuideAxis, GuideAxisSetup
 from autobiopsy.model import Config
 from autobiopsy.tool import NeedleGuideGeometry
 
@@ -147,24 +148,7 @@ class DxlNeedleConfig(Config):
         return self
 
 
-class _Axis:
-    """Conversions of one motor: encoder counts ↔ joint value (rad or m)."""
-
-    def __init__(self, dxl_id: int, per_pulse: float, direction: int, at_zero: float) -> None:
-        self.id = dxl_id
-        self.per_pulse = per_pulse * direction  # joint units per encoder count
-        self.at_zero = at_zero  # joint value at the homing reference
-        self.ref: int | None = None  # encoder count at the stop, once homed
-        self.goal: int = 0
-
-    def value(self, pulses: int) -> float:
-        return self.at_zero + (pulses - (self.ref or 0)) * self.per_pulse
-
-    def pulses(self, value: float) -> int:
-        return (self.ref or 0) + round((value - self.at_zero) / self.per_pulse)
-
-
-class DxlNeedleDriver(NeedleDriver):
+class DxlNeedleDriver(GuideAxisSetup, NeedleDriver):
     """The Dynamixel needle guide (see the module docstring)."""
 
     config: DxlNeedleConfig
@@ -181,10 +165,10 @@ class DxlNeedleDriver(NeedleDriver):
         self._read_error: Any = None
         self._firmware: dict[int, int] = {}
         cfg = config
-        self._angle = _Axis(cfg.angle_id, 2 * math.pi / ct.PULSES_PER_REV / cfg.angle_gear_ratio,
-                            cfg.angle_direction, cfg.angle_at_stop_rad)
-        self._depth = _Axis(cfg.insertion_id, cfg.insertion_lead_m / ct.PULSES_PER_REV,
-                            cfg.insertion_direction, 0.0)
+        per_rad = 2 * math.pi / ct.PULSES_PER_REV / cfg.angle_gear_ratio
+        self._angle = GuideAxis(cfg.angle_id, per_rad, cfg.angle_direction, cfg.angle_at_stop_rad)
+        self._depth = GuideAxis(cfg.insertion_id, cfg.insertion_lead_m / ct.PULSES_PER_REV,
+                                cfg.insertion_direction, 0.0)
         self._homed = False
 
     # --- lifecycle ---------------------------------------------------------------------
@@ -378,7 +362,7 @@ class DxlNeedleDriver(NeedleDriver):
             if cfg.poll_interval_s:
                 time.sleep(cfg.poll_interval_s)
 
-    def _seek_stop(self, axis: _Axis, travel: float, speed: float,
+    def _seek_stop(self, axis: GuideAxis, travel: float, speed: float,
                    timeout_s: float | None) -> None:
         """Drive ``axis`` toward its lower stop at ``speed`` with the homing current until
         the current rise and zero velocity show it is there; that count is its zero."""
@@ -504,31 +488,6 @@ class DxlNeedleDriver(NeedleDriver):
         what = f"write {address} = {value} to ID {dxl_id}"
         self._result(result, what)
         self._status_error(dxl_id, error, what)
-
-    def _configure(self, axis: _Axis) -> None:
-        """Torque off; mode 5 and limits (EEPROM); torque on, holding here."""
-        cfg = self.config
-        self._write(axis.id, Reg.TORQUE_ENABLE, 1, 0)
-        self._write(axis.id, Reg.OPERATING_MODE, 1, OperatingMode.CURRENT_BASED_POSITION)
-        self._write(axis.id, Reg.CURRENT_LIMIT, 2, round(cfg.current_limit_a * 1e3))
-        speed = cfg.angle_speed_rad_s if axis is self._angle else cfg.insertion_speed_m_s
-        units = self._velocity_units(axis, speed)
-        self._write(axis.id, Reg.VELOCITY_LIMIT, 4, max(units, 1))
-        self._write(axis.id, Reg.GOAL_CURRENT, 2, round(cfg.current_limit_a * 1e3))
-        self._write(axis.id, Reg.PROFILE_VELOCITY, 4, units)
-        self._write(axis.id, Reg.TORQUE_ENABLE, 1, 1)
-        poll = self._poll()
-        axis.goal = poll[axis.id][2]
-        self._sync_goals(*(poll[a.id][2] for a in (self._angle, self._depth)))
-
-    def _velocity_units(self, axis: _Axis, speed: float) -> int:
-        """Profile Velocity units of a joint speed (rad/s or m/s) on ``axis``."""
-        motor_rad_s = speed / abs(axis.per_pulse) * 2 * math.pi / ct.PULSES_PER_REV
-        units = round(ct.rad_s_to_velocity_units(motor_rad_s))
-        if units > 2047:
-            raise NeedleError(f"speed {speed:g} needs {units} velocity units on ID {axis.id}; "
-                              "the XC330-T288 allows 2047")
-        return max(units, 1)
 
     def _sync_goals(self, angle_goal: int, depth_goal: int) -> None:
         w = self._write_goal

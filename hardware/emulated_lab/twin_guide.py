@@ -33,8 +33,9 @@ from autobiopsy.context import BuildContext
 from autobiopsy.devices import Capability, NeedleDriver, NeedleState
 from autobiopsy.errors import DeviceDisconnected, DeviceFault, NeedleError
 from autobiopsy.hardware.dynamixel import control_table as ct
-from autobiopsy.hardware.dynamixel.control_table import OperatingMode, Reg
+from autobiopsy.hardware.dynamixel.control_table import Reg
 from autobiopsy.hardware.dynamixel.emulator import EmulatedServo, ServoSpec
+from autobiopsy.hardware.dynamixel.guide_motion import GuideAxis, GuideAxisSetup
 from autobiopsy.hardware.dynamixel.protocol import StatusPacket, encode_status
 from autobiopsy.hardware.emulated_lab.config import XmTwinConfig
 from autobiopsy.hardware.emulated_lab.lab import EmulatedLab, GuideLabBackend, GuideMechanics
@@ -53,23 +54,6 @@ def shared_lab(world: SimWorld) -> EmulatedLab:
         lab = EmulatedLab(world)
         world.lab = lab  # type: ignore[attr-defined]
     return lab
-
-
-class _Axis:
-    """One motor's conversions: encoder counts ↔ joint value (rad or m), as the adapter's."""
-
-    def __init__(self, dxl_id: int, per_pulse: float, at_zero: float) -> None:
-        self.id = dxl_id
-        self.per_pulse = per_pulse  # joint units per encoder count
-        self.at_zero = at_zero
-        self.ref: int | None = None
-        self.goal = 0
-
-    def value(self, pulses: int) -> float:
-        return self.at_zero + (pulses - (self.ref or 0)) * self.per_pulse
-
-    def pulses(self, value: float) -> int:
-        return (self.ref or 0) + round((value - self.at_zero) / self.per_pulse)
 
 
 class _Bus:
@@ -132,7 +116,7 @@ class _Bus:
         return {s.id: s.params for s in statuses}
 
 
-class XmTwinNeedleDriver(NeedleDriver):
+class XmTwinNeedleDriver(GuideAxisSetup, NeedleDriver):
     """The simulated guide on the twin of the Dynamixel bus (see the module docstring)."""
 
     capabilities: ClassVar[frozenset[Capability]] = frozenset({Capability.SIMULATED})
@@ -142,8 +126,8 @@ class XmTwinNeedleDriver(NeedleDriver):
         super().__init__(config, context)
         self._bus: _Bus | None = None
         self._homed = False
-        self._angle = _Axis(config.guide.angle_id, 0.0, 0.0)
-        self._depth = _Axis(config.guide.insertion_id, 0.0, 0.0)
+        self._angle = GuideAxis(config.guide.angle_id, 0.0, 1, 0.0)
+        self._depth = GuideAxis(config.guide.insertion_id, 0.0, 1, 0.0)
 
     @property
     def world(self) -> SimWorld:
@@ -173,9 +157,9 @@ class XmTwinNeedleDriver(NeedleDriver):
                 upper_stop_pulses=m.depth_pulses(m.max_depth_m))),
         }
         lab.move_guide(m.angle_start_rad, 0.0)
-        self._angle = _Axis(m.angle_id, 2 * math.pi / ct.PULSES_PER_REV / m.angle_gear_ratio,
-                            m.angle_at_stop_rad)
-        self._depth = _Axis(m.insertion_id, m.insertion_lead_m / ct.PULSES_PER_REV, 0.0)
+        self._angle = GuideAxis(m.angle_id, 2 * math.pi / ct.PULSES_PER_REV / m.angle_gear_ratio,
+                                1, m.angle_at_stop_rad)
+        self._depth = GuideAxis(m.insertion_id, m.insertion_lead_m / ct.PULSES_PER_REV, 1, 0.0)
         self._homed = False
         bus = self._bus = _Bus(servos, cfg.baud, GuideLabBackend(lab))
         for axis in (self._angle, self._depth):
@@ -287,7 +271,7 @@ class XmTwinNeedleDriver(NeedleDriver):
             if polls > cfg.max_polls:
                 raise DeviceFault(f"move not finished after {polls} polls", device=self.name)
 
-    def _seek_stop(self, axis: _Axis, travel: float, speed: float) -> None:
+    def _seek_stop(self, axis: GuideAxis, travel: float, speed: float) -> None:
         cfg = self.config
         other = self._depth if axis is self._angle else self._angle
         poll = self._poll()
@@ -323,29 +307,6 @@ class XmTwinNeedleDriver(NeedleDriver):
         if error:
             raise DeviceFault(f"write {address} = {value} to ID {dxl_id}: error {error}",
                               device=self.name)
-
-    def _configure(self, axis: _Axis) -> None:
-        cfg = self.config
-        self._write(axis.id, Reg.TORQUE_ENABLE, 1, 0)
-        self._write(axis.id, Reg.OPERATING_MODE, 1, OperatingMode.CURRENT_BASED_POSITION)
-        self._write(axis.id, Reg.CURRENT_LIMIT, 2, round(cfg.current_limit_a * 1e3))
-        speed = cfg.angle_speed_rad_s if axis is self._angle else cfg.insertion_speed_m_s
-        units = self._velocity_units(axis, speed)
-        self._write(axis.id, Reg.VELOCITY_LIMIT, 4, max(units, 1))
-        self._write(axis.id, Reg.GOAL_CURRENT, 2, round(cfg.current_limit_a * 1e3))
-        self._write(axis.id, Reg.PROFILE_VELOCITY, 4, units)
-        self._write(axis.id, Reg.TORQUE_ENABLE, 1, 1)
-        poll = self._poll()
-        axis.goal = poll[axis.id][2]
-        self._sync_goals(*(poll[a.id][2] for a in (self._angle, self._depth)))
-
-    def _velocity_units(self, axis: _Axis, speed: float) -> int:
-        """Profile Velocity units (0.229 rpm) of a joint speed (rad/s or m/s)."""
-        motor_rad_s = speed / abs(axis.per_pulse) * 2 * math.pi / ct.PULSES_PER_REV
-        units = round(ct.rad_s_to_velocity_units(motor_rad_s))
-        if units > 2047:
-            raise NeedleError(f"speed {speed:g} needs {units} velocity units on ID {axis.id}")
-        return max(units, 1)
 
     def _sync_goals(self, angle_goal: int, depth_goal: int) -> None:
         self.bus.sync_write(Reg.GOAL_POSITION, {self._angle.id: int(angle_goal),
