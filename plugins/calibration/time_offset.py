@@ -12,6 +12,14 @@ cost is their mean squared distance from their centroid; it is minimised over a 
 best grid point (to ``tolerance_s``). Back-and-forth motion keeps the target's pixel-dependent
 detection bias (a function of where it is in the image, the same both ways) out of δ.
 
+Only frames the arm's track covers for every δ tried are used (``t ± search_s`` within the
+recorded states): a frame whose image predates the first recorded state would be lifted with
+that state's pose (clamped), wrong by however far the probe moved meanwhile. That is why the
+procedure holds the start pose for ``search_s`` before and after the sway, recording the arm:
+on seed 2's simulated rig the first frame (stamped 33 ms after the sway began, showing the probe
+17 ms before it, still settling after the contact approach) was 10.8 mm off and pulled the
+estimate to 18 ms for 50.
+
 Conventions: seconds; the result is :attr:`CalibrationResult.time_offset_s` = δ (true
 acquisition time − timestamp); the engine pairs a frame with the arm's state at
 ``timestamp + δ`` (it waits out −δ at each scan pose before taking the frame, so the frame it
@@ -59,7 +67,9 @@ class TimeOffsetConfig(Config):
             ``target_m`` + ``depth_m`` along +z of B, pointing down).
         yaw_rad: the probe's turn about the vertical.
         amplitude_m: half the back-and-forth travel along the image's lateral axis.
-        period_s: one back-and-forth; cycles: how many.
+        period_s: one back-and-forth; cycles: how many. Before and after the sway the probe
+            holds the start pose for ``search_s`` (arm states recorded, frames taken), so that
+            every frame used has an arm pose for every offset tried.
         frame_period_s: time between frames taken (the scanner's frame rate).
         search_s: the offsets tried lie in [−search_s, +search_s].
         grid_step_s: the coarse grid's step; tolerance_s: the refinement's.
@@ -126,6 +136,7 @@ class TimeOffsetFit:
         rms_before_mm: spread (RMS distance from their centroid) of the lifted target points
             with δ = 0; rms_after_mm: with the estimated δ.
         grid_s, grid_cost_mm2: the coarse grid and its costs (mean squared spread, mm²).
+        used: how many frames were used (those the track covers over ±search_s).
     """
 
     offset_s: float
@@ -133,6 +144,7 @@ class TimeOffsetFit:
     rms_after_mm: float
     grid_s: FloatArray
     grid_cost_mm2: FloatArray
+    used: int = 0
 
 
 def _spread_m2(pixels: FloatArray, poses: FloatArray, spacing_mm: Sequence[float],
@@ -156,7 +168,8 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
         track: the probe poses ``T_B^U`` from the arm (nominal tool) over the motion.
 
     Raises:
-        CalibrationError: fewer than ``min_views`` frames; the best grid point at the edge of
+        CalibrationError: fewer than ``min_views`` frames, or fewer than that the track
+            covers over ±``search_s`` (only those are used); the best grid point at the edge of
             the search (no minimum inside it: a larger delay, or clocks that do not match).
     """
     t = np.asarray(frame_times_s, dtype=float)
@@ -164,6 +177,16 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
     if len(t) < max(3, min_views) or len(px) != len(t):
         raise CalibrationError(f"time-offset calibration: {len(t)} frame(s) with the target "
                                f"found; {max(3, min_views)} needed")
+    # a frame whose t + δ leaves the track would be lifted with a clamped (wrong) pose for
+    # some δ: keep only the frames covered for every δ tried, the same set for the whole search
+    covered = ((t - search_s >= track.times_s[0] - 1e-9)
+               & (t + search_s <= track.times_s[-1] + 1e-9))
+    if int(covered.sum()) < max(3, min_views):
+        raise CalibrationError(
+            f"time-offset calibration: {int(covered.sum())} of {len(t)} frame(s) lie at least "
+            f"search_s ({1e3 * search_s:.0f} ms) inside the arm's track; "
+            f"{max(3, min_views)} needed: record the arm's states longer before and after")
+    t, px = t[covered], px[covered]
 
     def cost(delta: float) -> float:
         return _spread_m2(px, track.at(t + delta), spacing_mm, origin_px)
@@ -196,7 +219,7 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
     best = 0.5 * (a + b)
     return TimeOffsetFit(offset_s=best, rms_before_mm=1e3 * math.sqrt(cost(0.0)),
                          rms_after_mm=1e3 * math.sqrt(cost(best)), grid_s=grid,
-                         grid_cost_mm2=costs * 1e6)
+                         grid_cost_mm2=costs * 1e6, used=len(t))
 
 
 def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 30.0,
@@ -290,6 +313,7 @@ class TimeOffsetCalibrator(Calibrator):
         dt = float(arm.control_period_s)
         t0 = float(st.time_s)
         duration = cfg.period_s * cfg.cycles
+        lead = round(cfg.search_s / dt)  # steps held at T0 before and after the sway
         T0 = start.matrix
         lateral = T0[:3, 0]
         times, poses = [t0], [tool.probe_pose(st.flange_pose).matrix]
@@ -301,10 +325,12 @@ class TimeOffsetCalibrator(Calibrator):
         next_frame = t0 + cfg.frame_period_s
         try:
             steps = round(duration / dt)
-            for k in range(1, steps + 1):
-                phase = 2.0 * math.pi * k * dt / cfg.period_s
+            for k in range(1, steps + 2 * lead + 1):
+                j = k - lead  # the sway's step; outside 1..steps the probe holds T0
                 T = T0.copy()
-                T[:3, 3] = T0[:3, 3] + cfg.amplitude_m * math.sin(phase) * lateral
+                if 0 < j <= steps:
+                    phase = 2.0 * math.pi * j * dt / cfg.period_s
+                    T[:3, 3] = T0[:3, 3] + cfg.amplitude_m * math.sin(phase) * lateral
                 q = model.ik_step(T, q, tool=tool.T_E_U, iterations=1)
                 st = arm.servo_joint_positions(q)
                 times.append(float(st.time_s))
@@ -346,19 +372,22 @@ class TimeOffsetCalibrator(Calibrator):
                                    origin_px=origin, search_s=cfg.search_s,
                                    grid_step_s=cfg.grid_step_s, tolerance_s=cfg.tolerance_s,
                                    min_views=cfg.min_views)
-        log.info("time offset: %.1f ms (spread %.2f -> %.2f mm over %d frames)",
-                 1e3 * fit.offset_s, fit.rms_before_mm, fit.rms_after_mm, len(found))
+        log.info("time offset: %.1f ms (spread %.2f -> %.2f mm over %d of %d frames)",
+                 1e3 * fit.offset_s, fit.rms_before_mm, fit.rms_after_mm, fit.used, len(found))
         if fit.rms_after_mm > cfg.max_rms_mm:
             raise CalibrationError(
                 f"time-offset calibration: the target lifted at the best offset "
                 f"({1e3 * fit.offset_s:+.1f} ms) still spreads {fit.rms_after_mm:.2f} mm "
                 f"(max_rms_mm {cfg.max_rms_mm:g}): the frames did not track one fixed point "
                 f"target near target_m")
+        edge = ([f"{len(found) - fit.used} frame(s) within search_s of the track's ends"]
+                if fit.used < len(found) else [])
         return CalibrationResult(
             kind="time-offset", method="time-offset", time_offset_s=fit.offset_s,
             residual_before={"rms_mm": fit.rms_before_mm},
             residual_after={"rms_mm": fit.rms_after_mm},
-            views=Views(used=len(found), rejected=len(reasons), reasons=reasons[:20]),
+            views=Views(used=fit.used, rejected=len(reasons) + len(found) - fit.used,
+                        reasons=(edge + reasons)[:20]),
             extra={"latency_ms": -1e3 * fit.offset_s, "host_clock": float(host)})
 
 

@@ -82,3 +82,32 @@ def test_a_delay_beyond_the_search_is_refused_not_clipped() -> None:
     track, stamps, pixels = _recording(0.3, 3)
     with pytest.raises(CalibrationError, match="edge of the search"):
         estimate_time_offset(stamps, pixels, track, search_s=0.2, min_views=20)
+
+
+def test_frames_older_than_the_track_are_left_out_not_lifted_with_its_first_pose() -> None:
+    """The arm's states start at 0.3 s, while the probe was still arriving 10 mm aside; frames
+    from 0.25 s on show the probe 85 ms earlier. Lifted with the track's first pose (clamped),
+    the first frames are 10 mm off and pull the estimate (here to 82.0 ms, 2.9 mm of spread
+    left; seed 2 of the simulated rig: 18 ms for 50); only the frames the track covers over
+    ±search_s are used."""
+    latency_s = 0.085
+
+    def true_pose(t: float) -> np.ndarray:
+        pose = _pose(t)
+        if t < 0.3:
+            pose[0, 3] += 0.010
+        return pose
+
+    times = np.arange(0.3, 2.0, 1e-3)
+    track = PoseTrack(times, np.stack([_pose(t) for t in times]))
+    stamps = np.arange(0.25, 2.0, 0.033)
+    rng = np.random.default_rng(4)
+    pixels = np.asarray([probe_to_pixels(tf.apply(tf.inverse(true_pose(t - latency_s)),
+                                                  TARGET_B))[0] + rng.normal(0.0, 0.3, 2)
+                         for t in stamps])
+    fit = estimate_time_offset(stamps, pixels, track, min_views=20)
+    assert abs(fit.offset_s + latency_s) < 0.002
+    assert fit.used == int(np.sum((stamps >= 0.5) & (stamps <= 1.799)))
+    assert fit.rms_after_mm < 0.2
+    with pytest.raises(CalibrationError, match="inside the arm's track"):
+        estimate_time_offset(stamps, pixels, track, search_s=0.8, min_views=20)
