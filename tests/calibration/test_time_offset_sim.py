@@ -1,6 +1,7 @@
 """The time-offset calibration on the simulated rig: the probe swayed over the bead (placed
 under the flat middle of the mannequin) recovers the ultrasound latency the error model
-injects, within 2 ms (0 and the default)."""
+injects, within 2 ms (0 and the default; seed 2, whose first frame predates the sway), and
+refuses when the frames cannot see the bead."""
 
 from __future__ import annotations
 
@@ -8,9 +9,11 @@ import logging
 
 import pytest
 
+from autobiopsy.calibration.model import CalibrationResult
 from autobiopsy.components import default_registry
 from autobiopsy.context import BuildContext
 from autobiopsy.engine.rig import build_rig
+from autobiopsy.errors import CalibrationError
 from autobiopsy.hardware.sim.error_model import ErrorModel
 from autobiopsy.plugins.calibration.time_offset import TimeOffsetCalibrator, TimeOffsetConfig
 from autobiopsy.profiles import load_profile
@@ -41,22 +44,41 @@ def test_recovers_the_injected_latency_on_the_simulated_rig(latency_s: float) ->
     assert result.residual_after["rms_mm"] <= result.residual_before["rms_mm"] + 1e-9
 
 
-def test_refuses_when_the_frames_do_not_track_the_bead() -> None:
-    """Seed 2's world (default error model, impedance control): the lifted target still spreads
-    1.36 mm at the best offset (18 ms for the injected 50: the frames did not track the bead
-    alone); the calibration refuses instead of writing that offset."""
-    from autobiopsy.errors import CalibrationError
-
-    config = TimeOffsetConfig()
+def _calibrate_seed(seed: int, bead_m: list[float]) -> CalibrationResult:
+    """The time-offset calibration (defaults) on ``sim-calibration`` with ``seed`` (its
+    default error model and impedance control, as ``benchmarks/calibration_effect.py``), the
+    bead at ``bead_m`` (B)."""
     registry = default_registry()
     profile = load_profile("profiles/sim-calibration.yaml", registry, overrides=[
-        "seed=2", f"world.params.calibration.beads=[{{position_m: {list(config.target_m)}}}]"])
+        f"seed={seed}", f"world.params.calibration.beads=[{{position_m: {bead_m}}}]"])
     rig = build_rig(profile, registry)
     try:
         for dev in rig.devices():
             dev.connect()
-        with pytest.raises(CalibrationError, match=r"still spreads 1\.\d+ mm \(max_rms_mm 0\.5\)"):
-            TimeOffsetCalibrator(config, BuildContext(seed=0)).calibrate(
-                rig, logging.getLogger("test"))
+        return TimeOffsetCalibrator(TimeOffsetConfig(), BuildContext(seed=0)).calibrate(
+            rig, logging.getLogger("test"))
     finally:
         rig.close()
+
+
+def test_recovers_seed_2s_latency_whose_first_frame_predates_the_sway() -> None:
+    """Seed 2's world: the first frame (stamped 33 ms into the motion, showing the probe 50 ms
+    earlier, still settling after the contact approach) used to be lifted with the first
+    recorded pose, 10.8 mm off, and pulled the estimate to 18 ms (1.36 mm of spread left).
+    The probe now holds the start pose for search_s around the sway and only frames the
+    track covers are used: 50.1 ms, 0.06 mm."""
+    latency_s = ErrorModel().ultrasound.latency_s
+    result = _calibrate_seed(2, list(TimeOffsetConfig().target_m))
+    assert result.time_offset_s is not None
+    assert abs(result.time_offset_s + latency_s) < 0.002
+    assert result.residual_after["rms_mm"] < 0.2
+    assert result.views.used >= TimeOffsetConfig().min_views
+
+
+def test_refuses_when_the_frames_do_not_see_the_bead() -> None:
+    """The bead 15 mm beside the image plane: the frames find only tissue moving with the
+    probe, which lifts to a 3.7 mm spread at any offset; the calibration refuses instead of
+    writing an offset."""
+    x, y, z = TimeOffsetConfig().target_m
+    with pytest.raises(CalibrationError, match=r"still spreads \d+\.\d+ mm \(max_rms_mm 0\.5\)"):
+        _calibrate_seed(2, [x, y + 0.015, z])
