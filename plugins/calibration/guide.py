@@ -99,10 +99,12 @@ class GuideConfig(Config):
             taken there (:func:`bent_needle_angles`). Default: the 5 mm of ``probe_point_m``.
         fit_bend: fit the sweep's needle bend and take each needle's angle where it enters
             (:func:`bent_needle_angles`), instead of the straight fits' directions (right in
-            water only). Off by default: on frames rendered of a bent needle in a slab it
-            takes the error from up to 1.1° to under 0.3°, but on the simulated rig the
-            images show about twice the needle's true curvature and it over-corrects
-            (docs/calibration.md).
+            water only). Off by default: without speckle it recovers the offset within 0.25°
+            (rendered slab frames and the simulated rig), but in tissue the speckle under the
+            needle moves the centre line found by ~0.1-0.5 px, the same way in every frame of
+            a sweep (the needles share the tissue near the entry), so one sweep's bend is off
+            by ~0.27 /m SD and its offset by ~0.7° SD on the rig: worse than the straight
+            fits (docs/calibration.md).
     """
 
     probe_point_m: tuple[float, float, float] = (0.64, 0.063, 0.186)
@@ -337,14 +339,16 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
             break
     # The bend: the centre line found again with the window following a quadratic in the
     # settled line's frame (a window centred on the straight line pulls each centroid towards
-    # its middle and shrinks a bend to about half), refitted until it settles.
+    # its middle and shrinks a bend to about half), refitted until it settles. Each pass takes
+    # back only part of the bend still missing: 4 passes left 25-35 % of it (speckle-free frames,
+    # tests/calibration/test_guide.py), 12 leave 5-20 % (30: the same).
     nv = np.array([-direction[1], direction[0]])
     quad = np.zeros(3)
     tq, uq = tt[keep], np.zeros(int(keep.sum()))
     tt = t_seen[(t_seen >= t_seen[0] + trim_px) & (t_seen <= t_seen[-1] - trim_px)]
     if len(tt) < 20:
         tt = t_seen
-    for _ in range(4):
+    for _ in range(12):
         base = np.polyval(quad, tt)
         sample = (point[None, None, :] + tt[:, None, None] * direction
                   + (base[:, None] + offs[None, :])[..., None] * nv).astype(np.float32)

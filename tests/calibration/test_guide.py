@@ -89,6 +89,25 @@ def test_the_bend_fit_recovers_the_offset_of_a_bent_needle(sim, offset_sd, seed,
         assert abs(bent.curvature_per_m) < 0.15
 
 
+# seeds 5 and 1: the bend mostly in the image plane, of opposite signs (cos 0.95, -0.89)
+@pytest.mark.parametrize("seed", [5, 1])
+def test_without_speckle_the_bend_fit_is_unbiased(seed) -> None:
+    # no speckle, noise or clutter: what is left is the method's own bias (before the bend's
+    # window was re-centred to convergence: 25-35 % of the curvature missed, 0.26-0.33° off).
+    # The needle's out-of-plane tilt and the elevation beam are as by default.
+    noise = ErrorModel().ultrasound.model_copy(update={"speckle": False})
+    clean = BModeSimulator(noise=noise, seed=3)
+    lines: list = []
+    true_offset, angles, _entries, _seen = _sweep(clean, 0.0087, seed, 0.3, lines)
+    bent = bent_needle_angles(lines, surface_depth_m=0.010)
+    offset = float(np.mean(bent.angles_rad - np.asarray(angles)))
+    assert abs(offset - true_offset) < math.radians(0.25)
+    physics = NeedlePhysics(GUIDE, NeedleErrors(angle_offset_sd_rad=0.0087, deflection_per_m=0.3),
+                            lambda s: seeded_rng(seed, s))
+    in_plane = -0.3 * math.cos(physics._bend_phase)  # the sign convention of curvature_per_m
+    assert abs(bent.curvature_per_m - in_plane) < 0.25 * abs(in_plane)
+
+
 def test_nominal_entry_pixel_and_its_inverse() -> None:
     a = np.deg2rad([30.0, 35.0, 40.0])
     x = nominal_entry_px(GUIDE, a)
