@@ -261,7 +261,7 @@ def check_calibration_effect(data: dict[str, Any]) -> None:
     without, with_ = data["pooled"]["without"], data["pooled"]["with"]
     assert (len(without), len(with_)) == (15, 14)
     assert round(sum(without) / len(without), 2) == 2.20
-    assert round(sum(with_) / len(with_), 2) == 1.68
+    assert round(sum(with_) / len(with_), 2) == 1.60
     for row in data["rows"]:
         acc = row["accuracy"]
         assert acc["hand-eye"]["mm"] < 1.0 and acc["probe"]["mm"] < 1.0, row["seed"]

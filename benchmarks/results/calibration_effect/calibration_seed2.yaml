@@ -1,30 +1,30 @@
 # autobiopsy calibration file (autobiopsy calibrate); metres, radians, seconds
-date: '2026-12-15T14:04:28+00:00'
+date: '2026-12-15T15:14:30+00:00'
 profile: /work/main/profiles/sim-calibration.yaml
 results:
   hand-eye:
     kind: hand-eye
     method: hand-eye
-    date: '2026-12-15T14:01:54+00:00'
+    date: '2026-12-15T15:13:33+00:00'
     T_E_C:
-    - [-0.9999397141650809, -0.010968472537658962, 0.0005105346675924443, -0.001535431883107912]
-    - [0.010968382808266348, -0.9999398295969529, -0.00017822510457748066, -0.09484518559779725]
-    - [0.0005124588056808053, -0.00017261462045720276, 0.9999998537950718, 0.05908069658150325]
+    - [-0.9999397141211853, -0.010968476558137291, 0.0005105342644508692, -0.001535431764406894]
+    - [0.010968386828893097, -0.9999398295528775, -0.00017822495165413458, -0.09484518564189158]
+    - [0.0005124584015801996, -0.00017261446990439594, 0.9999998537953046, 0.05908069658598063]
     - [0.0, 0.0, 0.0, 1.0]
     residual_before: {reprojection_rms_px: 3.2966547996414146, board_spread_mm: 1.9824481466041741}
-    residual_after: {reprojection_rms_px: 0.22593720241064177, board_spread_mm: 0.2268870852516029}
+    residual_after: {reprojection_rms_px: 0.2259372024106408, board_spread_mm: 0.2268870955230178}
     views:
       used: 12
       rejected: 0
       reasons: []
     extra:
-      change_mm: 5.165122778794913
-      change_deg: 0.6292205054241435
-      board_origin_b_m: [0.39503995492625515, -0.32493863120561717, 0.00047883695506751195]
+      change_mm: 5.165122784074904
+      change_deg: 0.6292207343041606
+      board_origin_b_m: [0.39503995461634317, -0.32493863162580733, 0.0004788369039018825]
   probe:
     kind: probe
     method: probe
-    date: '2026-12-15T14:02:40+00:00'
+    date: '2026-12-15T15:13:58+00:00'
     T_E_U:
     - [-0.9999969047266711, 0.0019927965255009754, -0.0014897312122044678, 0.0009156189848950006]
     - [-0.001993945960755279, -0.9999977152631047, 0.0007704856103539244, 3.3980229783761344e-05]
@@ -45,7 +45,7 @@ results:
   guide:
     kind: guide
     method: guide
-    date: '2026-12-15T14:04:28+00:00'
+    date: '2026-12-15T15:14:30+00:00'
     guide: {slope_px_per_rad: 76.5153370716694, intercept_px: 20.738717542348937, offset_rad: 0.008420237360427267}
     residual_before: {rms_deg: 0.6151689310170656, rms_px: 1.4712475053673884}
     residual_after: {rms_deg: 0.3816812014268984, rms_px: 0.9476082139067117}
@@ -64,12 +64,12 @@ results:
   time-offset:
     kind: time-offset
     method: time-offset
-    date: '2026-12-15T14:01:47+00:00'
-    time_offset_s: -0.017995601175384707
-    residual_before: {rms_mm: 1.8228560266366909}
-    residual_after: {rms_mm: 1.3649785218642008}
+    date: '2026-12-15T15:13:28+00:00'
+    time_offset_s: -0.05010049997481271
+    residual_before: {rms_mm: 1.7442216313984815}
+    residual_after: {rms_mm: 0.06122145900832915}
     views:
       used: 60
-      rejected: 0
-      reasons: []
-    extra: {latency_ms: 17.995601175384706}
+      rejected: 12
+      reasons: [12 frame(s) within search_s of the track's ends]
+    extra: {latency_ms: 50.100499974812706, host_clock: 0.0}
