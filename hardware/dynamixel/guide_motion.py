@@ -56,13 +56,19 @@ class _SetupConfig(Protocol):
     angle_speed_rad_s: float
     insertion_speed_m_s: float
     current_limit_a: float
+    homing_current_a: float
+    homing_detect_fraction: float
+    angle_tolerance_rad: float
+    depth_tolerance_m: float
 
 
 class GuideAxisSetup:
-    """The configuration of an axis, for a driver that provides ``config`` (speeds and the
-    current limit), ``_angle`` / ``_depth`` (:class:`GuideAxis`), ``_write(id, address,
-    size, value)``, ``_poll()`` (ID → (hardware error, velocity, position, current)) and
-    ``_sync_goals(angle_goal, depth_goal)``."""
+    """The configuration of an axis, the arrival test of a move and the start and end of a
+    homing seek, for a driver that provides ``config`` (speeds, currents, tolerances),
+    ``_angle`` / ``_depth`` (:class:`GuideAxis`), ``_write(id, address, size, value)``,
+    ``_poll()`` (ID → (hardware error, velocity, position, current)), ``_check_faults(poll)``
+    and ``_sync_goals(angle_goal, depth_goal)``. The polling loops stay the drivers' own: the
+    adapter waits on the wall clock, the twin counts polls."""
 
     config: Any
     _angle: GuideAxis
@@ -76,6 +82,48 @@ class GuideAxisSetup:
 
     def _sync_goals(self, angle_goal: int, depth_goal: int) -> None:
         raise NotImplementedError
+
+    def _check_faults(self, poll: dict[int, tuple[int, int, int, int]]) -> None:
+        raise NotImplementedError
+
+    def _arrived(self, poll: dict[int, tuple[int, int, int, int]],
+                 goals: dict[int, int]) -> bool:
+        """Both motors within tolerance of their ``goals`` (encoder counts, by ID; at least
+        one count) and still."""
+        cfg: _SetupConfig = self.config
+        tol = {self._angle.id: cfg.angle_tolerance_rad / abs(self._angle.per_pulse),
+               self._depth.id: cfg.depth_tolerance_m / abs(self._depth.per_pulse)}
+        return all(abs(poll[i][2] - goals[i]) <= max(tol[i], 1.0) and poll[i][1] == 0
+                   for i in goals)
+
+    def _start_seek(self, axis: GuideAxis, travel: float, speed: float) -> tuple[int, float]:
+        """Drive ``axis`` toward its lower stop: the homing current and ``speed`` (rad/s or
+        m/s), a goal ``travel`` (rad or m) below where it is, the other motor held. Returns
+        the goal (counts) and the current (mA) that marks the stop."""
+        cfg: _SetupConfig = self.config
+        other = self._depth if axis is self._angle else self._angle
+        poll = self._poll()
+        self._check_faults(poll)
+        here = poll[axis.id][2]
+        other.goal = poll[other.id][2] if other.ref is None else other.goal
+        homing_ma = round(cfg.homing_current_a * 1e3)
+        self._write(axis.id, Reg.GOAL_CURRENT, 2, homing_ma)
+        self._write(axis.id, Reg.PROFILE_VELOCITY, 4, self._velocity_units(axis, speed))
+        target = int(here - math.copysign(round(travel / abs(axis.per_pulse)), axis.per_pulse))
+        goals = {axis.id: target, other.id: other.goal}
+        self._sync_goals(goals[self._angle.id], goals[self._depth.id])
+        return target, cfg.homing_detect_fraction * homing_ma
+
+    def _finish_seek(self, axis: GuideAxis, position: int) -> None:
+        """``position`` (counts) is ``axis``'s zero: hold there, back to the move's current
+        limit and speed."""
+        cfg: _SetupConfig = self.config
+        axis.ref = position
+        self._sync_goals(*(position if a is axis else a.goal
+                           for a in (self._angle, self._depth)))
+        self._write(axis.id, Reg.GOAL_CURRENT, 2, round(cfg.current_limit_a * 1e3))
+        self._write(axis.id, Reg.PROFILE_VELOCITY, 4, self._velocity_units(
+            axis, cfg.angle_speed_rad_s if axis is self._angle else cfg.insertion_speed_m_s))
 
     def _configure(self, axis: GuideAxis) -> None:
         """Torque off; Operating Mode 5 (current-based position) and the Current and Velocity

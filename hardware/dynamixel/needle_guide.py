@@ -339,15 +339,12 @@ class DxlNeedleDriver(GuideAxisSetup, NeedleDriver):
                        abs(depth_goal - poll[self._depth.id][2]) * abs(self._depth.per_pulse)
                        / cfg.insertion_speed_m_s)
         self._sync_goals(angle_goal, depth_goal)
-        tol = {self._angle.id: cfg.angle_tolerance_rad / abs(self._angle.per_pulse),
-               self._depth.id: cfg.depth_tolerance_m / abs(self._depth.per_pulse)}
         goals = {self._angle.id: angle_goal, self._depth.id: depth_goal}
         deadline = time.monotonic() + self._timeout(timeout_s, expected)
         while True:
             poll = self._poll()
             self._check_faults(poll)
-            if all(abs(poll[i][2] - goals[i]) <= max(tol[i], 1.0) and poll[i][1] == 0
-                   for i in goals):
+            if self._arrived(poll, goals):
                 return self._state(poll)
             if time.monotonic() > deadline:
                 self._hold_quietly()
@@ -367,21 +364,10 @@ class DxlNeedleDriver(GuideAxisSetup, NeedleDriver):
         """Drive ``axis`` toward its lower stop at ``speed`` with the homing current until
         the current rise and zero velocity show it is there; that count is its zero."""
         cfg = self.config
-        other = self._depth if axis is self._angle else self._angle
-        poll = self._poll()
-        self._check_faults(poll)
-        here = poll[axis.id][2]
-        other.goal = poll[other.id][2] if other.ref is None else other.goal
-        homing_ma = round(cfg.homing_current_a * 1e3)
-        self._write(axis.id, Reg.GOAL_CURRENT, 2, homing_ma)
-        self._write(axis.id, Reg.PROFILE_VELOCITY, 4, self._velocity_units(axis, speed))
-        target = here - math.copysign(round(travel / abs(axis.per_pulse)), axis.per_pulse)
-        goals = {axis.id: int(target), other.id: other.goal}
-        self._sync_goals(goals[self._angle.id], goals[self._depth.id])
+        target, threshold = self._start_seek(axis, travel, speed)
         limit = self._timeout(timeout_s, travel / speed)
         deadline = time.monotonic() + limit
         settled = 0
-        threshold = cfg.homing_detect_fraction * homing_ma
         what = "needle" if axis is self._depth else "guide"
         while settled < cfg.homing_settle_polls:
             poll = self._poll()
@@ -398,13 +384,7 @@ class DxlNeedleDriver(GuideAxisSetup, NeedleDriver):
                                     device=self.name)
             if cfg.poll_interval_s:
                 time.sleep(cfg.poll_interval_s)
-        axis.ref = position
-        self._sync_goals(*(position if a is axis else a.goal
-                           for a in (self._angle, self._depth)))
-        self._write(axis.id, Reg.GOAL_CURRENT, 2, round(cfg.current_limit_a * 1e3))
-        self._write(axis.id, Reg.PROFILE_VELOCITY, 4,
-                    self._velocity_units(axis, cfg.angle_speed_rad_s if axis is self._angle
-                                         else cfg.insertion_speed_m_s))
+        self._finish_seek(axis, position)
 
     def _hold(self) -> None:
         poll = self._poll()

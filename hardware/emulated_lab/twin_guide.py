@@ -257,15 +257,12 @@ class XmTwinNeedleDriver(GuideAxisSetup, NeedleDriver):
         cfg = self.config
         self._check_faults(self._poll())
         self._sync_goals(angle_goal, depth_goal)
-        tol = {self._angle.id: cfg.angle_tolerance_rad / abs(self._angle.per_pulse),
-               self._depth.id: cfg.depth_tolerance_m / abs(self._depth.per_pulse)}
         goals = {self._angle.id: angle_goal, self._depth.id: depth_goal}
         polls = 0
         while True:
             poll = self._poll()
             self._check_faults(poll)
-            if all(abs(poll[i][2] - goals[i]) <= max(tol[i], 1.0) and poll[i][1] == 0
-                   for i in goals):
+            if self._arrived(poll, goals):
                 return self._state(poll)
             polls += 1
             if polls > cfg.max_polls:
@@ -273,19 +270,8 @@ class XmTwinNeedleDriver(GuideAxisSetup, NeedleDriver):
 
     def _seek_stop(self, axis: GuideAxis, travel: float, speed: float) -> None:
         cfg = self.config
-        other = self._depth if axis is self._angle else self._angle
-        poll = self._poll()
-        self._check_faults(poll)
-        here = poll[axis.id][2]
-        other.goal = poll[other.id][2] if other.ref is None else other.goal
-        homing_ma = round(cfg.homing_current_a * 1e3)
-        self._write(axis.id, Reg.GOAL_CURRENT, 2, homing_ma)
-        self._write(axis.id, Reg.PROFILE_VELOCITY, 4, self._velocity_units(axis, speed))
-        target = here - math.copysign(round(travel / abs(axis.per_pulse)), axis.per_pulse)
-        goals = {axis.id: int(target), other.id: other.goal}
-        self._sync_goals(goals[self._angle.id], goals[self._depth.id])
+        target, threshold = self._start_seek(axis, travel, speed)
         settled = polls = 0
-        threshold = cfg.homing_detect_fraction * homing_ma
         while settled < cfg.homing_settle_polls:
             poll = self._poll()
             self._check_faults(poll)
@@ -294,12 +280,7 @@ class XmTwinNeedleDriver(GuideAxisSetup, NeedleDriver):
             polls += 1
             if (settled == 0 and abs(position - target) <= 1) or polls > cfg.max_polls:
                 raise DeviceFault("homing: no mechanical stop reached", device=self.name)
-        axis.ref = position
-        self._sync_goals(*(position if a is axis else a.goal
-                           for a in (self._angle, self._depth)))
-        self._write(axis.id, Reg.GOAL_CURRENT, 2, round(cfg.current_limit_a * 1e3))
-        self._write(axis.id, Reg.PROFILE_VELOCITY, 4, self._velocity_units(
-            axis, cfg.angle_speed_rad_s if axis is self._angle else cfg.insertion_speed_m_s))
+        self._finish_seek(axis, position)
 
     # --- transactions ------------------------------------------------------------------
     def _write(self, dxl_id: int, address: int, size: int, value: int) -> None:
