@@ -9,14 +9,15 @@ import pytest
 
 from autobiopsy.context import BuildContext
 from autobiopsy.errors import ForceLimitExceeded
-from autobiopsy.hardware.sim.arm import SimArm, SimArmConfig
+from autobiopsy.hardware.sim.arm import SimArm
 from autobiopsy.hardware.sim.needle import SimNeedleConfig, make_needle_driver
 from autobiopsy.hardware.sim.needle_forces import NeedleLoad
-from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
+from autobiopsy.hardware.sim.world import SimWorld
 from autobiopsy.model import MotionResult, Pose
 from autobiopsy.plugins.control.impedance import ImpedanceConfig, ImpedanceController
 from autobiopsy.plugins.control.position import PositionConfig, PositionController
 from autobiopsy.stages import Controller
+from tests.control.rig import sim_rig
 from tests.sensors.rig import place_probe, probe_over
 
 K_T = 600.0  # the impedance controller's translational stiffness, N/m
@@ -24,13 +25,7 @@ K_T = 600.0  # the impedance controller's translational stiffness, N/m
 
 @pytest.fixture(scope="module")
 def rig():
-    world = SimWorld(WorldConfig(), seed=5)
-    ctx = BuildContext(seed=5, world=world)
-    arm = SimArm(SimArmConfig(), ctx.for_slot("arm"))
-    arm.connect()
-    yield world, arm, ctx.for_slot("controller")
-    arm.close()
-    world.close()
+    yield from sim_rig(5)
 
 
 def _push(world: SimWorld, force_u: np.ndarray) -> None:

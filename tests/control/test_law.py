@@ -20,19 +20,14 @@ from autobiopsy.plugins.control import impedance
 from autobiopsy.plugins.control.impedance import ImpedanceConfig, ImpedanceController
 from autobiopsy.plugins.control.position import PositionConfig, PositionController
 from autobiopsy.stages import Controller
+from tests.control.rig import sim_rig
 from tests.control.test_hold import _push
 from tests.sensors.rig import place_probe, probe_over
 
 
 @pytest.fixture
 def rig():
-    world = SimWorld(WorldConfig(), seed=3)
-    ctx = BuildContext(seed=3, world=world)
-    arm = SimArm(SimArmConfig(), ctx.for_slot("arm"))
-    arm.connect()
-    yield world, arm, ctx.for_slot("controller")
-    arm.close()
-    world.close()
+    yield from sim_rig(3)
 
 
 def test_the_loop_law_gives_the_plain_laws_torques_bit_for_bit(rig, monkeypatch):

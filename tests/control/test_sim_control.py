@@ -6,24 +6,16 @@ import numpy as np
 import pytest
 
 from autobiopsy import transforms as tf
-from autobiopsy.context import BuildContext
 from autobiopsy.errors import ForceLimitExceeded
-from autobiopsy.hardware.sim.arm import SimArm, SimArmConfig
-from autobiopsy.hardware.sim.world import SimWorld, WorldConfig
 from autobiopsy.model import Pose, ScanPath
 from autobiopsy.plugins.control.impedance import ImpedanceConfig, ImpedanceController
 from autobiopsy.plugins.control.position import PositionConfig, PositionController
+from tests.control.rig import sim_rig
 
 
 @pytest.fixture
 def rig():
-    world = SimWorld(WorldConfig(), seed=3)
-    ctx = BuildContext(seed=3, world=world)
-    arm = SimArm(SimArmConfig(), ctx.for_slot("arm"))
-    arm.connect()
-    yield world, arm, ctx.for_slot("controller")
-    arm.close()
-    world.close()
+    yield from sim_rig(3)
 
 
 def _controller(name, ctx, **params):
