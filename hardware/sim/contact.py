@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
 
+from autobiopsy.hardware.sim.contact_kernel import face_contact
 from autobiopsy.hardware.sim.error_model import ErrorModel
 from autobiopsy.hardware.sim.needle_forces import kelvinlet_displacement
 from autobiopsy.hardware.sim.phantom import Phantom
@@ -165,13 +166,10 @@ class TissueContact:
         self._to_grid[:, 4:6] = self._lookup.grid_map
         self._noise_buf = np.zeros((0, 3))
         self._noise_i = 0
-        # how far (grid nodes) a face sample can be from the face centre in the skin grid,
-        # plus one node for rounding: the grid map is a rotation scaled by 1/d, and a sample's
-        # offset from the centre projects onto the xy plane no longer than it is
-        self._reach = float(np.sqrt(np.vecdot(self._samples_u, self._samples_u)).max()
-                            / self._lookup.d + 1.0)
         self._k_i = cfg.stiffness_n_per_m / self._n
         self._d_i = cfg.damping_n_s_per_m / self._n
+        self._v = np.zeros(3)  # the step's velocities, reused (the kernel only reads them)
+        self._w = np.zeros(3)
         self.state: ContactState = _empty_state()
         self._needle: tuple[FloatArray, FloatArray, float, float, float] | None = None
 
@@ -193,72 +191,38 @@ class TissueContact:
         the rotation's share at each sample). ``dt`` (s) is the step it will act over.
         Stores and returns the new :class:`ContactState`.
 
-        Written for the 1 kHz loop (few numpy calls on the ~30 samples): with the skin's
+        Written for the 1 kHz loop: one compiled pass over the samples
+        (:func:`~autobiopsy.hardware.sim.contact_kernel.face_contact`). With the skin's
         unnormalised normal ``mᵢ = (−∂z/∂x, −∂z/∂y, 1)``, ``nᵢ = mᵢ·sᵢ`` with
         ``sᵢ = 1/|mᵢ|``, the vertical gap ``eᵢ = h − zᵢ`` gives ``δᵢ = eᵢ·sᵢ`` and
         ``fᵢ = sᵢ·max(0, kᵢ·eᵢ − dᵢ·(mᵢ·vᵢ))`` (the same penalty as in the module
-        docstring, as ``sᵢ > 0``)."""
+        docstring, as ``sᵢ > 0``). The returned state's arrays are views of one new array
+        per step (nothing writes into them)."""
         del dt  # the penalty is memoryless; dt kept for models with state
         T = np.asarray(T_B_U_true, dtype=float)
-        X7 = self._samples_h @ (T.T @ self._to_grid)  # (n + 1, 7)
-        np.multiply(X7[:, 4], X7[:, 5], out=X7[:, 6])
-        X = X7[:, :4]  # sample points in B, 1
-        fa, fb = X7[-1, 4:6].tolist()  # the face centre's place in the skin grid
-        # (n + 1, 3): m_x, m_y, skin z (the clamp into the grid skipped where it is a no-op)
-        V = self._lookup.at_features(X7[:, 3:], self._lookup.inside(fa, fb, self._reach))
-        e = V[:, 2] - X[:, 2]
-        V[:, 2] = 1.0  # now the unnormalised normals m
-        s = np.vecdot(V, V) ** -0.5
-        centre_delta = float(e[-1] * s[-1])
-        centre_normal = V[-1] * s[-1]
-        e = e[:-1]
-        touching = e > 0.0
-        n_touch = int(np.count_nonzero(touching))
+        v = self._v
+        v[:] = velocity_b
+        w = self._w
+        if angular_velocity_b is None:
+            w[:] = 0.0
+        else:
+            w[:] = angular_velocity_b
+        lk, cfg = self._lookup, self.config
+        out = face_contact(T, self._samples_h, self._to_grid, lk.cells, lk.na, lk.nb,
+                           lk.border_is_table, lk.table_z, v, w, self._k_i, self._d_i,
+                           cfg.friction_coefficient, cfg.friction_velocity_m_s)
+        n_touch = int(out[10])
         if n_touch == 0:
             self.state = ContactState(
                 force_b=np.zeros(3), measured_force_b=self._noise(), in_contact=False,
-                indentation_m=centre_delta, mean_indentation_m=0.0, point_b=T[:3, 3].copy(),
-                normal_b=centre_normal, contact_fraction=0.0, probe_pose_b=T)
+                indentation_m=float(out[6]), mean_indentation_m=0.0, point_b=out[3:6],
+                normal_b=out[7:10], contact_fraction=0.0, probe_pose_b=T)
             return self.state
-        m = V[:-1]
-        s = s[:-1]
-        vx, vy, vz = (velocity_b if type(velocity_b) is tuple
-                      else np.asarray(velocity_b, dtype=float).tolist())
-        if angular_velocity_b is None:
-            wx = wy = wz = 0.0
-        else:
-            wx, wy, wz = (angular_velocity_b if type(angular_velocity_b) is tuple
-                          else np.asarray(angular_velocity_b, dtype=float).tolist())
-        # sample velocities v + ω × (p − t) = X · [[skew(ω)ᵀ], [v − ω × t]]
-        tx, ty, tz = T[:3, 3].tolist()
-        M = np.array(((0.0, wz, -wy), (-wz, 0.0, wx), (wy, -wx, 0.0),
-                      (vx - (wy * tz - wz * ty), vy - (wz * tx - wx * tz),
-                       vz - (wx * ty - wy * tx))))
-        u = np.vecdot(m, X[:-1] @ M)  # mᵢ · vᵢ
-        s_touch = s * touching  # sᵢ on the touching samples, 0 elsewhere
-        f = e * self._k_i
-        f -= u * self._d_i
-        np.maximum(f, 0.0, out=f)
-        f *= s_touch  # fᵢ, N
-        force = (f * s) @ m
-        moments = f @ X[:-1]  # Σ fᵢ·pᵢ and, last, Σ fᵢ
-        total = float(moments[3])
-        point = (moments[:3] / total if total > 0
-                 else X[:-1, :3][touching].mean(axis=0))
-        mu = self.config.friction_coefficient
-        if mu > 0 and total > 0:
-            fx, fy, fz = force.tolist()
-            fn = (fx * fx + fy * fy + fz * fz) ** 0.5
-            vdot = (vx * fx + vy * fy + vz * fz) / fn
-            sx, sy, sz = vx - vdot * fx / fn, vy - vdot * fy / fn, vz - vdot * fz / fn
-            scale = mu * fn / (sx * sx + sy * sy + sz * sz
-                               + self.config.friction_velocity_m_s**2) ** 0.5
-            force = np.array([fx - scale * sx, fy - scale * sy, fz - scale * sz])
-        mean_delta = float(e @ s_touch) / self._n  # Σ δᵢ over the touching samples / n
+        force = out[0:3]
         self.state = ContactState(
             force_b=force, measured_force_b=force + self._noise(), in_contact=True,
-            indentation_m=centre_delta, mean_indentation_m=mean_delta,
-            point_b=point, normal_b=centre_normal,
+            indentation_m=float(out[6]), mean_indentation_m=float(out[11]),
+            point_b=out[3:6], normal_b=out[7:10],
             contact_fraction=n_touch / self._n, probe_pose_b=T)
         return self.state
 

@@ -67,25 +67,37 @@ def test_skin_lookup_masks_points_off_a_grid_whose_border_is_not_the_table() -> 
     assert np.allclose(outside, (0.0, 0.0, 0.2))
 
 
-def test_skin_lookup_inside_skips_only_a_no_op_clamp() -> None:
-    """``at_features(F, inside=True)`` (the contact's path when the face lies within the grid)
-    gives the clamped lookup's values bit for bit where ``inside`` says so, and ``inside``
-    refuses a reach that crosses a border."""
+def test_contact_off_and_across_the_skin_grid_is_the_penalty_of_the_docstring() -> None:
+    """The compiled contact (hardware/sim/contact_kernel.py) where face samples leave the
+    skin grid (a probe lowered onto the table at the grid's corner and edges, the mannequin
+    turned): the same force as the reference as for a probe on the body."""
     ph = Phantom(PhantomConfig(yaw_rad=0.5), seed=3)
     look = ph.skin_lookup
-    rng = np.random.default_rng(1)
-    xy = rng.uniform([-0.1, -0.7], [1.2, 0.7], (4000, 2))
-    F = look.features(xy)
-    reach = 3.0
-    ok = np.array([look.inside(fa, fb, reach) for fa, fb in F[:, 1:3].tolist()])
-    assert 100 < ok.sum() < len(ok) - 100  # both kinds drawn
-    fast = look.at_features(F[ok], inside=True)
-    assert fast.tobytes() == look.at_features(F[ok]).tobytes()
-    f = F[ok][:, 1:3]
-    assert f.min() >= reach and (f.max(axis=0) <= np.array([look.na, look.nb]) - 1 - reach).all()
-    lo = F[~ok][:, 1:3]
-    hi = np.array([look.na, look.nb]) - 1.0
-    assert ((lo < reach) | (lo + reach > hi)).any(axis=1).all()
+    cfg = ContactConfig()
+    tc = TissueContact(ph, config=cfg, errors=ErrorModel(force_noise_sd_n=0.0))
+    rng = np.random.default_rng(5)
+    corner = np.array([look.a0, look.b0])
+    R2 = np.array([[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]])
+    far = np.array([look.a0 + (look.na - 1) * look.d, look.b0 + (look.nb - 1) * look.d])
+    crossed = 0
+    for k in range(40):
+        ab = np.array([corner[0] if k % 2 else far[0], rng.uniform(corner[1], far[1])])
+        c = R2 @ ab + np.asarray(ph.config.center_xy_m) + rng.uniform(-0.01, 0.01, 2)
+        h, n = ph.skin_height_and_normal(c[None])
+        T = tf.make(tf.look_rotation(-n[0]) @ tf.rotz(rng.uniform(-np.pi, np.pi))[:3, :3],
+                    [c[0], c[1], h[0] - 0.002])
+        v, w = rng.normal(0, 0.03, 3), rng.normal(0, 0.5, 3)
+        st = tc.step(T, v, 1e-3, angular_velocity_b=w)
+        force, _, mean_delta, centre, touching = _reference_contact(
+            ph, cfg, tc.probe.footprint_m, T, v, w)
+        assert st.indentation_m == pytest.approx(centre, abs=1e-12)
+        assert st.contact_fraction == pytest.approx(touching / 27)
+        assert np.allclose(st.force_b, force, atol=1e-10)
+        assert st.mean_indentation_m == pytest.approx(mean_delta, abs=1e-12)
+        F = look.features(tf.apply(T, tc._samples_u)[:, :2])
+        crossed += bool(((F[:, 1] < 0) | (F[:, 1] > look.na - 1)
+                         | (F[:, 2] < 0) | (F[:, 2] > look.nb - 1)).any())
+    assert crossed > 10
 
 
 def test_skin_grid_follows_the_analytic_surface() -> None:

@@ -119,26 +119,32 @@ class SkinLookup:
             return k, None
         return k, (F[:, 1:3] != fc).any(axis=1)
 
-    def inside(self, fa: float, fb: float, reach: float) -> bool:
-        """Whether every point within ``reach`` (node units) of the fractional grid position
-        ``(fa, fb)`` lies in the grid (0 ≤ f_a ≤ na − 1, 0 ≤ f_b ≤ nb − 1), where clamping
-        to the grid changes nothing."""
-        return (fa >= reach and fb >= reach and fa + reach <= self._hi_a
-                and fb + reach <= self._hi_b)
-
-    def at_features(self, F: FloatArray, inside: bool = False) -> FloatArray:
+    def at_features(self, F: FloatArray) -> FloatArray:
         """``[m_x, m_y, z]`` (N, 3) from the features ``F`` (N, 4) ``[1, f_a, f_b, f_a·f_b]``
-        of the query points (any strides). ``inside``: the caller knows every row lies in
-        the grid (:meth:`inside`), so the clamp into it and the border test, no-ops then,
-        are skipped (the same values, two numpy calls fewer for the 1 kHz contact)."""
-        if inside:
-            return np.vecmat(F, self._cells.take(F[:, 1:3].astype(np.intp) @ self._stride,
-                                                 axis=0))
+        of the query points (any strides)."""
         k, out = self._cell(F)
         v = np.vecmat(F, self._cells.take(k, axis=0))
         if out is not None and out.any():
             v[out] = (0.0, 0.0, self._table_z)
         return v
+
+    # --- the tables, for the compiled contact (hardware/sim/contact_kernel.py) ---------------
+    @property
+    def cells(self) -> FloatArray:
+        """(nb·na, 4, 3) each cell's coefficients of ``[m_x, m_y, z]`` in the features
+        ``[1, f_a, f_b, f_a·f_b]``, row-major in b (read only by the callers)."""
+        return self._cells
+
+    @property
+    def table_z(self) -> float:
+        """The table top's height in B, m (the skin off the grid)."""
+        return self._table_z
+
+    @property
+    def border_is_table(self) -> bool:
+        """Whether the grid's border nodes are all bare table (so a point off the grid may
+        take its border cell's value)."""
+        return self._border_is_table
 
     def height_features(self, F: FloatArray) -> FloatArray:
         """Skin height z in B (N,) from the features ``F`` (N, 4): the ``z`` channel of
