@@ -21,9 +21,11 @@ on seed 2's simulated rig the first frame (stamped 33 ms after the sway began, s
 estimate to 18 ms for 50.
 
 Conventions: seconds; the result is :attr:`CalibrationResult.time_offset_s` = δ (true
-acquisition time − timestamp); the engine pairs a frame with the arm's state at
-``timestamp + δ`` (it waits out −δ at each scan pose before taking the frame, so the frame it
-stamps with the arm's current pose shows that pose). The arm's clock and the frames'
+acquisition time − timestamp); the engine pairs a frame with the arm's pose at
+``timestamp + δ``, interpolated in the arm's states it records while an offset is calibrated
+(``autobiopsy.calibration.apply.record_states``; ``acquire`` in
+``autobiopsy.engine.steps.scan``), on the clock recorded here as ``extra.host_clock``. The
+arm's clock and the frames'
 timestamps must be one clock (the simulated rig's simulated time; on the lab's rig the host's
 receive times of both streams).
 """
@@ -45,12 +47,13 @@ from autobiopsy.context import BuildContext
 from autobiopsy.errors import CalibrationError
 from autobiopsy.imaging import pixels_to_probe, probe_to_pixels
 from autobiopsy.model import Config, Pose
+from autobiopsy.pose_track import PoseTrack, PoseTrackError
 from autobiopsy.stages import Calibrator
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["PoseTrack", "TimeOffsetCalibrator", "TimeOffsetConfig", "TimeOffsetFit",
-           "estimate_time_offset", "target_pixel"]
+__all__ = ["TimeOffsetCalibrator", "TimeOffsetConfig", "TimeOffsetFit", "estimate_time_offset",
+           "target_pixel"]
 
 
 class TimeOffsetConfig(Config):
@@ -97,37 +100,6 @@ class TimeOffsetConfig(Config):
 
 
 @dataclass(frozen=True)
-class PoseTrack:
-    """Probe poses over time (B): ``times_s`` (N,) increasing and ``poses`` (N, 4, 4).
-
-    :meth:`at` interpolates: translation linearly, rotation along the geodesic (slerp); times
-    outside the track take its first or last pose.
-    """
-
-    times_s: FloatArray
-    poses: FloatArray
-
-    def __post_init__(self) -> None:
-        from scipy.spatial.transform import Rotation, Slerp
-
-        if len(self.times_s) < 2 or np.any(np.diff(self.times_s) <= 0):
-            raise CalibrationError("time-offset calibration: the arm's states must have at "
-                                   "least two increasing times")
-        slerp = Slerp(self.times_s, Rotation.from_matrix(self.poses[:, :3, :3]))
-        object.__setattr__(self, "_slerp", slerp)
-
-    def at(self, times_s: FloatArray) -> FloatArray:
-        """Poses (M, 4, 4) at ``times_s`` (M,)."""
-        t = np.clip(np.asarray(times_s, dtype=float), self.times_s[0], self.times_s[-1])
-        out = np.zeros((len(t), 4, 4))
-        out[:, 3, 3] = 1.0
-        for axis in range(3):
-            out[:, axis, 3] = np.interp(t, self.times_s, self.poses[:, axis, 3])
-        out[:, :3, :3] = self._slerp(t).as_matrix()  # type: ignore[attr-defined]
-        return out
-
-
-@dataclass(frozen=True)
 class TimeOffsetFit:
     """The result of :func:`estimate_time_offset`.
 
@@ -165,7 +137,8 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
     Args:
         frame_times_s: (N,) the frames' timestamps.
         pixels: (N, 2) the target's pixel (x, y) in each frame.
-        track: the probe poses ``T_B^U`` from the arm (nominal tool) over the motion.
+        track: the probe poses ``T_B^U`` from the arm (nominal tool) over the motion
+            (:class:`autobiopsy.pose_track.PoseTrack`).
 
     Raises:
         CalibrationError: fewer than ``min_views`` frames, or fewer than that the track
@@ -179,8 +152,10 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
                                f"found; {max(3, min_views)} needed")
     # a frame whose t + δ leaves the track would be lifted with a clamped (wrong) pose for
     # some δ: keep only the frames covered for every δ tried, the same set for the whole search
-    covered = ((t - search_s >= track.times_s[0] - 1e-9)
-               & (t + search_s <= track.times_s[-1] + 1e-9))
+    oldest, newest = track.oldest_s, track.newest_s
+    if oldest is None or newest is None:
+        raise CalibrationError("time-offset calibration: no arm states recorded")
+    covered = (t - search_s >= oldest - 1e-9) & (t + search_s <= newest + 1e-9)
     if int(covered.sum()) < max(3, min_views):
         raise CalibrationError(
             f"time-offset calibration: {int(covered.sum())} of {len(t)} frame(s) lie at least "
@@ -189,7 +164,7 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
     t, px = t[covered], px[covered]
 
     def cost(delta: float) -> float:
-        return _spread_m2(px, track.at(t + delta), spacing_mm, origin_px)
+        return _spread_m2(px, track.at_many(t + delta), spacing_mm, origin_px)
 
     grid = np.arange(-search_s, search_s + 0.5 * grid_step_s, grid_step_s)
     costs = np.array([cost(float(d)) for d in grid])
@@ -367,7 +342,10 @@ class TimeOffsetCalibrator(Calibrator):
             frame_times = [float(h) for h in frame_host_times if h is not None]
         log.info("time offset: frames and arm states on the %s clock",
                  "host's (receive times)" if host else "devices' own")
-        track = PoseTrack(np.asarray(times), np.asarray(poses))
+        try:
+            track = PoseTrack.from_arrays(np.asarray(times), np.asarray(poses))
+        except PoseTrackError as exc:
+            raise CalibrationError(f"time-offset calibration: the arm's states: {exc}") from exc
         fit = estimate_time_offset(frame_times, np.asarray(found), track, spacing_mm=spacing,
                                    origin_px=origin, search_s=cfg.search_s,
                                    grid_step_s=cfg.grid_step_s, tolerance_s=cfg.tolerance_s,

@@ -1,6 +1,8 @@
 """The engine applies the guide and time-offset calibrations of the profile's calibration
-file: the guide is commanded the planned angle minus the guide offset, and each frame is taken
-after the controller held the probe for the frames' latency."""
+file: the guide is commanded the planned angle minus the guide offset, and frames are stamped
+from the arm's recorded states at their time + the offset (tests/calibration/
+test_time_offset_stamping.py); the fakes' frames, all stamped 0 s, never meet the arm's clock,
+so each frame falls back on one hold of the latency."""
 
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ def test_the_helpers_read_the_file_and_default_to_zero(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("calibrated", [False, True])
-def test_the_run_commands_the_corrected_angle_and_waits_out_the_latency(
+def test_the_run_commands_the_corrected_angle_and_falls_back_on_one_hold_per_frame(
         registry: Registry, write_profile: Any, tmp_path: Path, monkeypatch: Any,
         calibrated: bool) -> None:
     data = fakes.full_profile_data()
@@ -61,7 +63,8 @@ def test_the_run_commands_the_corrected_angle_and_waits_out_the_latency(
     waited = [h for h in holds if h == pytest.approx(-DELTA_S)]
     frames = fakes.JOURNAL.count("ultrasound.frame")  # scan, confirmation and needle frames
     assert frames > report.frames > 0
-    assert len(waited) == (frames if calibrated else 0)
+    # calibrated: each frame is older than every recorded state, so one hold and a new frame
+    assert (2 * len(waited) == frames) if calibrated else not waited
 
 
 def test_an_offset_that_takes_the_guide_out_of_its_range_skips_the_lesion(

@@ -10,11 +10,8 @@ import pytest
 from autobiopsy import transforms as tf
 from autobiopsy.errors import CalibrationError
 from autobiopsy.imaging import probe_to_pixels
-from autobiopsy.plugins.calibration.time_offset import (
-    PoseTrack,
-    estimate_time_offset,
-    target_pixel,
-)
+from autobiopsy.plugins.calibration.time_offset import estimate_time_offset, target_pixel
+from autobiopsy.pose_track import PoseTrack, PoseTrackError
 
 TARGET_B = np.array([0.50, 0.10, 0.12])
 
@@ -32,7 +29,7 @@ def _recording(latency_s: float, seed: int, noise_px: float = 0.3
     the target is (a detector's, the same both ways)."""
     rng = np.random.default_rng(seed)
     times = np.arange(0.0, 2.0, 1e-3)
-    track = PoseTrack(times, np.stack([_pose(t) for t in times]))
+    track = PoseTrack.from_arrays(times, np.stack([_pose(t) for t in times]))
     stamps = np.arange(0.25, 2.0, 0.033)
     pixels = []
     for t in stamps:
@@ -52,16 +49,6 @@ def test_recovers_the_latency_within_2_ms(latency_s: float, seed: int) -> None:
         assert fit.rms_before_mm > 2.0 * fit.rms_after_mm  # the latency was visible
 
 
-def test_pose_track_interpolates_translation_and_rotation() -> None:
-    times = np.array([0.0, 1.0])
-    poses = np.stack([tf.make(np.eye(3), [0.0, 0.0, 0.0]),
-                      tf.make(tf.rotz(0.4), [1.0, 2.0, 0.0])])
-    mid = PoseTrack(times, poses).at(np.array([0.25, 5.0]))
-    assert mid[0, :3, 3] == pytest.approx([0.25, 0.5, 0.0])
-    assert tf.axis_angle(mid[0, :3, :3])[2] == pytest.approx(0.1)
-    assert mid[1] == pytest.approx(poses[1])  # clamped to the last pose
-
-
 def test_too_few_frames_is_a_calibration_error() -> None:
     track, stamps, pixels = _recording(0.0, 0)
     with pytest.raises(CalibrationError, match="4 frame\\(s\\) with the target found; 20"):
@@ -69,8 +56,8 @@ def test_too_few_frames_is_a_calibration_error() -> None:
 
 
 def test_a_track_needs_increasing_times_and_a_blank_frame_has_no_target() -> None:
-    with pytest.raises(CalibrationError, match="increasing times"):
-        PoseTrack(np.array([0.0, 0.0]), np.stack([np.eye(4), np.eye(4)]))
+    with pytest.raises(PoseTrackError, match="strictly increasing"):
+        PoseTrack.from_arrays(np.array([0.0, 0.0]), np.stack([np.eye(4), np.eye(4)]))
     assert target_pixel(np.zeros((64, 64), np.uint8), np.array([32.0, 32.0])) is None
     bright = np.zeros((64, 64), np.uint8)
     bright[30:35, 40:45] = 255
@@ -99,7 +86,7 @@ def test_frames_older_than_the_track_are_left_out_not_lifted_with_its_first_pose
         return pose
 
     times = np.arange(0.3, 2.0, 1e-3)
-    track = PoseTrack(times, np.stack([_pose(t) for t in times]))
+    track = PoseTrack.from_arrays(times, np.stack([_pose(t) for t in times]))
     stamps = np.arange(0.25, 2.0, 0.033)
     rng = np.random.default_rng(4)
     pixels = np.asarray([probe_to_pixels(tf.apply(tf.inverse(true_pose(t - latency_s)),

@@ -11,34 +11,103 @@ from autobiopsy.calibration.apply import time_offset_s
 from autobiopsy.devices import Capability
 from autobiopsy.engine.steps.base import Step, StepContext
 from autobiopsy.imaging import detections_to_points
-from autobiopsy.model import ContactSummary, MotionResult, UltrasoundFrame
+from autobiopsy.model import ContactSummary, MotionResult, Pose, UltrasoundFrame
 
 
 def acquire(ctx: StepContext, index: int) -> tuple[UltrasoundFrame, Any]:
-    """One US frame stamped with the probe pose from the arm's kinematics and the nominal
-    tool (``T_B^U = T_B^E · T_E^U``), its index, and contact (the device's, else the arm's,
-    else :func:`force_contact`). Returns the frame and the arm state read with it.
+    """One US frame stamped with the probe pose from the arm's kinematics and the
+    calibrated tool (``T_B^U = T_B^E · T_E^U``), its index, and contact (the device's, else
+    the arm's, else :func:`force_contact`). Returns the frame and the arm state read with it
+    (after it: the arm now, whatever the frame's offset; contact, when it comes from the arm,
+    is that state's).
 
-    With a calibrated time offset δ < 0 (frames show the probe −δ before their timestamp,
-    ``rig.calibration``), the controller first holds the probe for −δ, so the frame paired
-    with the arm's state now was taken at that state (the probe stands still at a scan pose;
-    a frame taken on arrival would show it still arriving)."""
+    Without a calibrated time offset the pose is the arm's now. With one, δ (a frame stamped
+    t was taken at t + δ; δ < 0 for late frames, ``rig.calibration``), the pose is the arm's
+    at t + δ, interpolated in the arm's recorded states (:func:`stamp_pose`): the probe need
+    not stand still, and nothing waits."""
     arm, us = ctx.rig.one("arm"), ctx.rig.one("ultrasound")
-    lag = -time_offset_s(getattr(ctx.rig, "calibration", None))
     ctl = ctx.rig.get("controller")
-    if lag > 0 and ctl is not None:
-        ctl.hold(arm, lag)
-    frame = us.frame()
-    st = arm.state()
+    delta = time_offset_s(getattr(ctx.rig, "calibration", None))
+    if delta == 0.0:
+        frame = us.frame()
+        st = arm.state()
+        probe = arm.tool.probe_pose(st.flange_pose)
+    else:
+        frame, st, probe = stamp_pose(ctx, delta)
     stamped = type(frame).model_validate({
         **dict(frame),
-        "probe_pose": arm.tool.probe_pose(st.flange_pose),
+        "probe_pose": probe,
         "index": index,
         "in_contact": (frame.in_contact if frame.in_contact is not None
                        else st.in_contact if st.in_contact is not None
                        else force_contact(arm, st, ctl)),
     })
     return stamped, st
+
+
+def stamp_pose(ctx: StepContext, delta_s: float) -> tuple[UltrasoundFrame, Any, Pose]:
+    """A frame, the arm's state read after it, and the probe pose (B) at the frame's time +
+    ``delta_s`` (s): the flange pose interpolated (linear, slerp) in the arm's state track
+    (:func:`autobiopsy.calibration.apply.record_states`, on the calibration's clock: the
+    frame's ``host_time_s`` and the states' when the calibration used the host clock, else
+    the frame's ``timestamp`` and the states' ``time_s``), times the calibrated tool.
+
+    When the track does not reach that time:
+
+    - before its oldest state (the first frame after the recording began, or after the arm
+      stood unrecorded): the controller holds the probe once for −δ (δ < 0) and a new frame
+      is taken, which the states recorded during the hold cover (the earlier mechanism, once);
+    - after its newest (δ > 0, or a frame stamped ahead of the arm): the controller holds for
+      the difference and the arm's state is read again;
+    - still outside (no controller, δ > 0 with an old frame, or clocks that do not meet): the
+      nearest end of the track, with a warning naming how far off it is.
+
+    Raises:
+        CalibrationError: the calibration was made on the host clock but the frame or the
+            arm's states carry no ``host_time_s``.
+    """
+    from autobiopsy.calibration.apply import record_states, state_track, time_offset_host_clock
+    from autobiopsy.errors import CalibrationError
+
+    arm, us = ctx.rig.one("arm"), ctx.rig.one("ultrasound")
+    ctl = ctx.rig.get("controller")
+    rec = state_track(arm)
+    if rec is None:  # a calibration set on the rig without apply(): record from now on
+        rec = record_states(arm, host_clock=time_offset_host_clock(ctx.rig.calibration))
+
+    def frame_time(frame: UltrasoundFrame) -> float:
+        t = frame.host_time_s if rec.host_clock else frame.timestamp
+        if t is None or rec.missing_host_time:
+            raise CalibrationError(
+                "the time offset was calibrated on the host clock (extra.host_clock), but "
+                + ("the ultrasound frames" if t is None else "the arm's states")
+                + " carry no host_time_s: calibrate again on this rig")
+        return float(t) + delta_s
+
+    frame = us.frame()
+    st = arm.state()
+    t_q = frame_time(frame)
+    track = rec.track
+    if not track.covers(t_q) and ctl is not None:
+        oldest, newest = track.oldest_s, track.newest_s
+        if delta_s < 0.0 and (oldest is None or t_q < oldest):
+            ctl.hold(arm, -delta_s)
+            frame = us.frame()
+            st = arm.state()
+            t_q = frame_time(frame)
+        elif newest is not None and t_q > newest:
+            ctl.hold(arm, t_q - newest)
+            st = arm.state()
+    if not track.covers(t_q):
+        oldest, newest = track.oldest_s, track.newest_s
+        assert oldest is not None and newest is not None  # arm.state() was recorded
+        nearest = oldest if t_q < oldest else newest
+        ctx.log.warning("a frame's time + offset (%.4f s) lies %.1f ms outside the arm's "
+                        "recorded states (%.4f to %.4f s): stamped with the nearest one",
+                        t_q, 1e3 * abs(t_q - nearest), oldest, newest)
+        t_q = nearest
+    flange = Pose(matrix=track.at(t_q), parent="B", child="E")
+    return frame, st, arm.tool.probe_pose(flange)
 
 
 def force_contact(arm: Any, state: Any, controller: Any) -> bool | None:
