@@ -1,9 +1,10 @@
 """Calibration targets of the simulated world: a ChArUco board lying on the table (camera
-hand-eye) and a bright bead in the mannequin's tissue (probe calibration).
+hand-eye), a bright bead in the mannequin's tissue (probe calibration) and a water bath on the
+table (needle guide; :mod:`~autobiopsy.hardware.sim.water_bath`).
 
-Both are off by default (a procedure does not need them); ``profiles/sim-calibration.yaml``
-sets them out, as a lab sets out its board and bead phantom before calibrating. Positions are
-in the robot base frame B, metres.
+All are off by default (a procedure does not need them); ``profiles/sim-calibration.yaml``
+sets them out, as a lab sets out its board, bead phantom and water tank before calibrating.
+Positions are in the robot base frame B, metres.
 
 The board is an OpenCV ChArUco board (``cv2.aruco.CharucoBoard``) rendered by
 ``generateImage`` to a PNG, textured onto a thin quad (a Wavefront OBJ with texture
@@ -33,6 +34,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from autobiopsy import transforms as tf
+from autobiopsy.hardware.sim.water_bath import WaterBathConfig
 from autobiopsy.model import Config
 
 __all__ = ["DEFAULT_BEADS", "BeadConfig", "BoardConfig", "CalibrationTargets", "Sphere",
@@ -127,10 +129,13 @@ class CalibrationTargets(Config):
         beads: beads in the tissue (none by default); :data:`DEFAULT_BEADS` are two at
             different depths (a point target seen at one depth only leaves the probe's tilt
             about its lateral axis undetermined, see ``plugins/calibration/probe.py``).
+        water_bath: a water tank on the table for the needle-guide calibration, or None
+            (:class:`~autobiopsy.hardware.sim.water_bath.WaterBathConfig`).
     """
 
     board: BoardConfig | None = None
     beads: list[BeadConfig] = Field(default_factory=list)
+    water_bath: WaterBathConfig | None = None
 
 
 DEFAULT_BEADS: tuple[tuple[float, float, float], ...] = ((0.68, -0.16, 0.163),

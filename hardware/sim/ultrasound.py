@@ -4,9 +4,11 @@ Each :meth:`SimUltrasound.frame` renders, with :class:`BModeSimulator`, what the
 from its TRUE pose ``world.probe_pose_true()`` (flange · true ``T_E^U``, so the seeded probe
 calibration error is in the image and not in the stamped pose): the world's phantom, deformed
 by the contact model's displacement field, coupled where the face touches the skin, and the
-physical needle when it is inserted (its bent shape in tissue, ``world.needle_polyline()``).
-The frame's ``probe_pose`` is left None: the engine stamps the NOMINAL pose from the arm,
-exactly as on the real rig.
+physical needle when it is inserted (its bent shape in tissue, ``world.needle_polyline()``);
+with a water bath in the world (``world.water_bath``) also the water: anechoic, coupling the
+face where it is under the surface, the needle in it drawn straight (:meth:`_media`,
+:mod:`~autobiopsy.hardware.sim.water_bath`). The frame's ``probe_pose`` is left None: the
+engine stamps the NOMINAL pose from the arm, exactly as on the real rig.
 
 **Latency** (``errors.ultrasound.latency_s`` = L): like a frame that reaches the host over a
 PLUS/OpenIGTLink stream, a frame taken at simulated time t is stamped t (the time it arrives,
@@ -79,10 +81,11 @@ class SimUltrasound(UltrasoundSource):
         world = self.world
         contact = world.contact
         state = world.contact_state()
+        pose = self._shown_pose(world)
+        tissue, footprint, needle = self._media(world, pose)
         image = self.simulator.render(
-            world.phantom.tissue, self._shown_pose(world),
-            displacement_fn=contact.displacement, footprint_fn=contact.footprint_contact,
-            needle=world.needle_polyline(),
+            tissue, pose, displacement_fn=contact.displacement, footprint_fn=footprint,
+            needle=needle,
             targets=[*world.phantom.lesions, *getattr(world, "calibration_spheres", ())],
             points=[b for b in getattr(world, "calibration_spheres", ()) if b.amplitude > 0])
         frame = UltrasoundFrame(image=image, spacing_mm=self.config.spacing_mm,
@@ -91,6 +94,28 @@ class SimUltrasound(UltrasoundSource):
                                 in_contact=bool(state.in_contact), index=self._index)
         self._index += 1
         return frame
+
+    @staticmethod
+    def _media(world: Any, pose: np.ndarray) -> tuple[Any, Any, np.ndarray | None]:
+        """The tissue function, the face's coupling and the needle polyline (B) to render
+        for the probe at ``pose``: the phantom's, the contact model's footprint and the needle
+        in tissue; with a water bath (``world.water_bath``) also the water (anechoic), the
+        face's points under the water (coupled) and the needle in the water (straight: not in
+        tissue, it does not bend), see :mod:`~autobiopsy.hardware.sim.water_bath`."""
+        contact = world.contact
+        needle = world.needle_polyline()
+        bath = getattr(world, "water_bath", None)
+        if bath is None:
+            return world.phantom.tissue, contact.footprint_contact, needle
+        radius = float(world.tool_true.probe.radius_m)
+
+        def footprint(lateral_u: Any) -> Any:
+            return contact.footprint_contact(lateral_u) | bath.face_wetted(pose, lateral_u,
+                                                                           radius)
+
+        if needle is None:
+            needle = bath.needle_in_water(world.needle_curve())
+        return bath.tissue_fn(world.phantom.tissue), footprint, needle
 
     @staticmethod
     def _shown_pose(world: Any) -> np.ndarray:

@@ -49,6 +49,7 @@ from autobiopsy.hardware.sim.needle_forces import NeedleForceModel
 from autobiopsy.hardware.sim.needle_physics import NeedlePhysics
 from autobiopsy.hardware.sim.phantom import AIR, Phantom, seeded_rng
 from autobiopsy.hardware.sim.pose_history import PoseHistory
+from autobiopsy.hardware.sim.water_bath import WaterBath, add_bath
 from autobiopsy.model import Atlas, Pose, SurfaceMesh
 from autobiopsy.tool import ToolModel
 
@@ -147,6 +148,9 @@ class SimWorld(World):
             self.phantom.tissue = with_bead(  # type: ignore[method-assign,assignment]
                 self.phantom.tissue, bead)
             self.calibration_spheres.append(bead.sphere())
+        #: the water tank of the guide calibration (hardware/sim/water_bath.py), or None
+        self.water_bath = (None if cfg.calibration.water_bath is None else WaterBath(
+            cfg.calibration.water_bath, self.phantom.config.table_height_m))
         self.contact = TissueContact(self.phantom, probe=self.tool.probe, config=cfg.contact,
                                      errors=self.errors, rng=self.rng("contact/force_noise"))
         # --- physics
@@ -213,6 +217,8 @@ class SimWorld(World):
         self.board_body = None if board is None else add_board(
             c, self.T_W_B, board, self.phantom.config.table_height_m,
             self.urdf_path.parent.parent / "calibration")
+        self.bath_bodies = ([] if self.water_bath is None
+                            else add_bath(c, self.T_W_B, self.water_bath))
 
     def _w_pose(self, T_B_X: FloatArray) -> tuple[list[float], list[float]]:
         """PyBullet (position, quaternion) in W of a pose given in B."""

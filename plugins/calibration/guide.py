@@ -38,7 +38,7 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,8 +82,13 @@ class GuideConfig(Config):
         probe_point_m: where the probe's face centre is put (B), pointing straight down
             (``-z`` of B), in a water bath, agar or the phantom's agar block: the needle must
             be in a uniform, weakly echoic medium at each angle, and the face coupled on the
-            guide's side. Default: flat skin 5 mm deep in ``profiles/sim-calibration.yaml``'s
-            mannequin, beside its targets.
+            guide's side. Default: flat skin 5 mm deep in the default mannequin, beside its
+            targets; ``profiles/sim-calibration.yaml`` puts it in its water bath instead, the
+            face 10 mm under the surface (a convex face's edges sit 8 mm above its centre).
+        medium: what the face is put into: ``tissue`` (skin, agar: the controller presses
+            the probe on it, ``move_to(contact=True)``) or ``water`` (a bath: nothing to
+            press on, so the probe is moved there as a free-space target,
+            ``contact=False``; the water couples the face).
         yaw_rad: the probe's turn about the vertical (its x axis from base x).
         start_deg, stop_deg, step_deg: the sweep (paper: 30° to 40° in 1° steps).
         insertion_depth_m: how far the needle is inserted at each angle, from the pivot (short:
@@ -97,6 +102,13 @@ class GuideConfig(Config):
         surface_depth_m: how deep the probe face sits below the surface of the medium the
             needle enters (water, agar, skin), where its bend begins; the needle's angle is
             taken there (:func:`bent_needle_angles`). Default: the 5 mm of ``probe_point_m``.
+        window_px: half-width across the needle within which its centre is taken
+            (:func:`find_needle_line`); None: 5 px in tissue, 12 px in water. In water the
+            needle's echo is ~17 dB brighter (no tissue loss before it, the TGC set for
+            tissue) and, log-compressed, wider: on ``sim-calibration``'s rig its mean profile
+            falls to half its height 9–12 px from its peak (6–9 in the slab frames of
+            ``test_guide.py``); with 5 px the centroid sat on its flat top, the RANSAC line's
+            tilt stayed and single frames were off by up to 1° (docs/calibration.md).
         fit_bend: fit the sweep's needle bend and take each needle's angle where it enters
             (:func:`bent_needle_angles`), instead of the straight fits' directions (right in
             water only). Off by default: without speckle it recovers the offset within 0.25°
@@ -108,6 +120,7 @@ class GuideConfig(Config):
     """
 
     probe_point_m: tuple[float, float, float] = (0.64, 0.063, 0.186)
+    medium: Literal["tissue", "water"] = "tissue"
     yaw_rad: float = 0.0
     start_deg: float = Field(default=30.0, ge=0.0, le=89.0)
     stop_deg: float = Field(default=40.0, ge=0.0, le=89.0)
@@ -120,6 +133,13 @@ class GuideConfig(Config):
     min_pixels: int = Field(default=40, ge=5)
     surface_depth_m: float = Field(default=0.005, ge=0.0, le=0.05)
     fit_bend: bool = False
+    window_px: float | None = Field(default=None, gt=1.0, le=30.0)
+
+    def centre_window_px(self) -> float:
+        """``window_px``, else 5 px in tissue and 12 px in water (module docstring)."""
+        if self.window_px is not None:
+            return float(self.window_px)
+        return 12.0 if self.medium == "water" else 5.0
 
     @model_validator(mode="after")
     def _sweep(self) -> GuideConfig:
@@ -230,7 +250,7 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
                      max_angle_error_rad: float = 0.06, min_pixels: int = 40,
                      fit_length_px: float = 120.0, min_contrast: float = 55.0,
                      max_along_px: float | None = None, trim_px: float = 15.0,
-                     seed: int = 0) -> NeedleLine | None:
+                     window_px: float = 5.0, seed: int = 0) -> NeedleLine | None:
     """The needle's centre line in ``image`` (H, W), searched within ``corridor_px`` of the
     line through ``predicted_point`` along ``predicted_direction`` (pixels, direction towards
     +y) and, with ``max_along_px``, no further along it than that (the inserted needle's
@@ -242,9 +262,11 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
     averaged speckle alone reaches ~35, a needle ~85); a RANSAC line through them (direction within
     ``max_angle_error_rad`` of the prediction), kept over its longest run without gaps of 10
     px; across it, every pixel along, the centroid of the averaged brightness above the
-    median within 5 px; a straight line fitted to the ``fit_length_px`` of them nearest the
-    entry (a needle bends in tissue, c·s² from where it enters: the shallow part is the
-    straightest).
+    median within ``window_px`` (5 px; :attr:`GuideConfig.window_px`); a straight line fitted
+    to the ``fit_length_px`` of them nearest the entry (a needle bends in tissue, c·s² from
+    where it enters: the shallow part is the straightest). A window narrower than the echo
+    sits on its flat top, where the centroid hardly moves off the RANSAC line, whose tilt
+    then stays in the result.
     """
     import cv2
 
@@ -305,7 +327,7 @@ def find_needle_line(image: NDArray[Any], predicted_point: FloatArray,
     if len(run) < min_pixels:
         return None
     t = np.arange(float(run[0]), float(run[-1]) + 0.5, 1.0)
-    offs = np.arange(-5.0, 5.01, 0.5)
+    offs = np.arange(-window_px, window_px + 0.01, 0.5)
     rms, samples = 0.0, 0
     for _ in range(4):  # re-centre the window on the found line until it settles
         nv = np.array([-direction[1], direction[0]])
@@ -543,7 +565,8 @@ def fit_guide(angles_rad: Sequence[float], entry_px: Sequence[float],
 class GuideCalibrator(Calibrator):
     """``calibration: guide``: the paper's guide sweep on the rig (see the module docstring).
 
-    The controller puts the probe at ``probe_point_m`` in contact; at each angle of the sweep
+    The controller puts the probe at ``probe_point_m`` (in contact in tissue, as a free-space
+    target in water: ``GuideConfig.medium``); at each angle of the sweep
     the guide turns (needle out), the needle goes in by ``insertion_depth_m``, one frame is
     taken, the needle comes out. The guide is homed first if it is not.
     """
@@ -570,7 +593,7 @@ class GuideCalibrator(Calibrator):
         arm, ctl = rig.one("arm"), rig.one("controller")
         us, needle = rig.one("ultrasound"), rig.one("needle_driver")
         guide = arm.tool.needle_guide
-        motion = ctl.move_to(arm, self.probe_pose(), contact=True)
+        motion = ctl.move_to(arm, self.probe_pose(), contact=cfg.medium == "tissue")
         if motion.skipped or not motion.reached:
             raise CalibrationError(
                 f"guide calibration: the probe did not reach the sweep pose "
@@ -596,7 +619,7 @@ class GuideCalibrator(Calibrator):
                     max_angle_error_rad=cfg.max_angle_error_rad, min_pixels=cfg.min_pixels,
                     fit_length_px=cfg.fit_length_px,
                     max_along_px=1e3 * cfg.insertion_depth_m / min(frame.spacing_mm) + 20.0,
-                    seed=k)
+                    window_px=cfg.centre_window_px(), seed=k)
                 if line is None:
                     reasons.append(f"view {k} ({math.degrees(angle):.1f}°): no needle found")
                     continue
