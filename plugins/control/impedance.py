@@ -46,6 +46,7 @@ from autobiopsy.errors import ControlError
 from autobiopsy.kinematics import IkOptions, RobotModel
 from autobiopsy.model import MotionResult, Pose
 from autobiopsy.plugins.control.config import ImpedanceConfig
+from autobiopsy.plugins.control.impedance_kernel import impedance_torque
 from autobiopsy.plugins.control.motion import KinematicController, shifted
 from autobiopsy.plugins.control.safety import ForceWatchdog
 from autobiopsy.plugins.control.trajectory import JointSegment
@@ -99,7 +100,7 @@ class ImpedanceController(KinematicController):
         self._D = np.zeros((6, 6))  # Cartesian damping matrix, from Λ(q)
         self._W: FloatArray = np.eye(6)  # (J Jᵀ + εI)⁻¹ for the null-space projection
         self._D_age = math.inf  # seconds since the damping was computed
-        self._kn = c.stiffness_null
+        self._kn = float(c.stiffness_null)
         self._dn = 2.0 * math.sqrt(c.stiffness_null)
         self._reg6 = 1e-4 * np.eye(6)  # regularises J Jᵀ near singularities
         self._reg6_lam = 1e-3 * np.eye(6)  # regularises Λ⁻¹ = J M⁻¹ Jᵀ
@@ -325,21 +326,19 @@ class ImpedanceController(KinematicController):
         terms = robot.update(q, dq, off)
         J = terms.jacobian
         M = terms.mass
-        e = robot.pose_error(terms.pose, T_sp)
         self._D_age += dt
         if self._D_age >= self.config.inertia_update_s:
             self._D = self.damping_matrix(J, M, dt)
             self._W = np.asarray(np.linalg.inv(J @ J.T + self._reg6), dtype=np.float64)
             self._D_age = 0.0
-        dq_rel = dq - dq_ref
-        tau = J.T @ (self._K * e - self._D @ (J @ dq_rel))
-        if self._kn > 0:
-            # (I − Jᵀ (J Jᵀ)⁻¹ J) · M (k_n (q_n − q) − d_n q̇), without forming the projector;
-            # (J Jᵀ)⁻¹ is refreshed with the damping (it changes slowly).
-            y = M @ (self._kn * (q_null - q) - self._dn * dq_rel)
-            tau += y - J.T @ (self._W @ (J @ y))
-        tau += terms.nle + M @ ddq_ref
-        return np.minimum(np.maximum(tau, -tau_max), tau_max)
+        # (I − Jᵀ (J Jᵀ)⁻¹ J) · M (k_n (q_n − q) − d_n q̇) without forming the projector;
+        # (J Jᵀ)⁻¹ is refreshed with the damping (it changes slowly)
+        return impedance_torque(
+            terms.pose, np.asarray(T_sp, dtype=float), J, M, terms.nle,
+            np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+            np.asarray(dq_ref, dtype=float), np.asarray(ddq_ref, dtype=float),
+            np.asarray(q_null, dtype=float), self._K, self._D, self._W, self._kn, self._dn,
+            np.asarray(tau_max, dtype=float))
 
     def damping_matrix(self, J: FloatArray, M: FloatArray, dt: float) -> FloatArray:
         """Cartesian damping D = ζ (Λ^½ K^½ + K^½ Λ^½) from the task-space inertia
@@ -392,7 +391,7 @@ class _Loop:
         self.hold_sp: tuple[FloatArray, FloatArray] | None = None  # set by a hold
         # what the torque law looks up once per move instead of every period
         self.frame = self.robot.frame_id(off)
-        self.neg_tau_max = -self.tau_max
+        self.zero = np.zeros(len(self.tau_max))  # q̇_ref, q̈_ref of a set-point at rest
         self.inertia_update_s = ctl.config.inertia_update_s
 
     def step(self, q_base: FloatArray, contact: bool, dq_base: FloatArray | None = None,
@@ -420,34 +419,25 @@ class _Loop:
 
     def torque(self, q: FloatArray, dq: FloatArray, T_sp: FloatArray, q_null: FloatArray,
                dq_ref: FloatArray | None, ddq_ref: FloatArray | None) -> FloatArray:
-        """:meth:`ImpedanceController._torque` for this move's arm and tool, operation for
-        operation (the same torques bit for bit; ``tests/control/test_law.py``) without its
+        """:meth:`ImpedanceController._torque` for this move's arm and tool (the same
+        torques bit for bit; ``tests/control/test_law.py``: both call
+        :func:`~autobiopsy.plugins.control.impedance_kernel.impedance_torque`) without its
         per-period set-up: the tool frame is looked up once, c + g is used in pinocchio's
-        workspace, not copied, and a reference velocity or acceleration that is
-        None (at rest) is left out instead of subtracting or multiplying zeros (q̇ − 0 = q̇
-        and M·0 = 0 exactly)."""
+        workspace, not copied, and a reference velocity or acceleration that is None (at
+        rest) is a zero vector kept for the loop (q̇ − 0 = q̇ and M·0 = 0 exactly)."""
         ctl = self.ctl
-        robot = self.robot
-        T, J, M, nle = robot.terms(q, dq, self.frame)
-        e = robot.pose_error(T, T_sp)
+        T, J, M, nle = self.robot.terms(q, dq, self.frame)
         ctl._D_age += self.dt
         if ctl._D_age >= self.inertia_update_s:
             ctl._D = ctl.damping_matrix(J, M, self.dt)
             with np.errstate(all="ignore"):
                 ctl._W = _inv(J @ J.T + ctl._reg6)
             ctl._D_age = 0.0
-        dq_rel = dq if dq_ref is None else dq - dq_ref
-        tau = J.T @ (ctl._K * e - ctl._D @ (J @ dq_rel))
-        if ctl._kn > 0:
-            y = M @ (ctl._kn * (q_null - q) - ctl._dn * dq_rel)
-            tau += y - J.T @ (ctl._W @ (J @ y))
-        if ddq_ref is None:
-            tau += nle
-        else:
-            tau += nle + M @ ddq_ref
-        np.maximum(tau, self.neg_tau_max, out=tau)
-        np.minimum(tau, self.tau_max, out=tau)
-        return tau
+        zero = self.zero
+        return impedance_torque(T, T_sp, J, M, nle, q, dq,
+                                zero if dq_ref is None else dq_ref,
+                                zero if ddq_ref is None else ddq_ref, q_null, ctl._K, ctl._D,
+                                ctl._W, ctl._kn, ctl._dn, self.tau_max)
 
     def free(self, segment: JointSegment) -> None:
         for qk, dqk, ddqk in zip(segment.positions, segment.velocities,
