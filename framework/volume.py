@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from autobiopsy.errors import StageError
 from autobiopsy.imaging import pixels_to_probe
 from autobiopsy.model import UltrasoundFrame
+from autobiopsy.volume_kernel import accumulate_frame
 
 FloatArray = NDArray[np.float64]
 
@@ -94,7 +95,6 @@ def compound(
     pixel_stride: int | None = None,
     bounds: tuple[ArrayLike, ArrayLike] | None = None,
     ignore_zero: bool = True,
-    chunk_frames: int = 32,
 ) -> Volume:
     """Average the frames' pixels into a voxel grid of edge ``voxel_m`` in B.
 
@@ -105,7 +105,6 @@ def compound(
             pixel step is at most one voxel.
         bounds: (lower, upper) corners of the grid in B, metres; default: all frames' extent.
         ignore_zero: skip pixels of value 0 (outside the imaged sector).
-        chunk_frames: frames accumulated per pass (bounds the memory of the index arrays).
 
     Returns:
         A uint8 :class:`Volume` (rounded means) with the per-voxel hit counts.
@@ -128,39 +127,27 @@ def compound(
                          "use a larger voxel")
     sums = np.zeros(nvox)
     hits = np.zeros(nvox, dtype=np.int64)
+    dims_i = np.ascontiguousarray(dims, dtype=np.int64)
     grids: dict[tuple[tuple[int, int], int, tuple[float, float], tuple[float, float]],
-                tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]] = {}
-    for start in range(0, len(posed), chunk_frames):
-        flat_parts: list[NDArray[np.int64]] = []
-        value_parts: list[FloatArray] = []
-        for f in posed[start : start + chunk_frames]:
-            stride = pixel_stride or max(1, int(voxel_m * 1000.0 / min(f.spacing_mm) + 1e-9))
-            key = (f.image.shape, stride, f.spacing_mm, f.origin_px)
-            if key not in grids:
-                px = _pixel_grid(f.image.shape, stride)
-                grids[key] = (pixels_to_probe(px, f.spacing_mm, f.origin_px).astype(np.float32),
-                              px[:, 0].astype(np.int64), px[:, 1].astype(np.int64))
-            pts_u, xs, ys = grids[key]
-            assert f.probe_pose is not None
-            values = f.image[ys, xs]
-            keep = values > 0 if ignore_zero else np.ones(len(values), dtype=bool)
-            # Voxel indices directly, (R·p + t − origin) / voxel: image pixels have y_U = 0, so
-            # each index is a·x_U + b·z_U + c (element-wise float32; no (N, 3) matmul).
-            T = f.probe_pose.matrix
-            R = (T[:3, :3] / voxel_m).astype(np.float32)
-            off = ((T[:3, 3] - origin) / voxel_m).astype(np.float32)
-            xu, zu = pts_u[keep, 0], pts_u[keep, 2]
-            inside = np.ones(len(xu), dtype=bool)
-            flat = np.zeros(len(xu), dtype=np.int64)
-            for k in range(3):
-                ik = np.rint(R[k, 0] * xu + R[k, 2] * zu + off[k]).astype(np.int64)
-                inside &= (ik >= 0) & (ik < dims[k])
-                flat = flat * dims[k] + ik
-            flat_parts.append(flat[inside])
-            value_parts.append(values[keep][inside].astype(np.float64))
-        flat = np.concatenate(flat_parts)
-        sums += np.bincount(flat, weights=np.concatenate(value_parts), minlength=nvox)
-        hits += np.bincount(flat, minlength=nvox)
+                tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.int64],
+                      NDArray[np.int64]]] = {}
+    for f in posed:
+        stride = pixel_stride or max(1, int(voxel_m * 1000.0 / min(f.spacing_mm) + 1e-9))
+        key = (f.image.shape, stride, f.spacing_mm, f.origin_px)
+        if key not in grids:
+            px = _pixel_grid(f.image.shape, stride)
+            pts_u = pixels_to_probe(px, f.spacing_mm, f.origin_px).astype(np.float32)
+            grids[key] = (np.ascontiguousarray(pts_u[:, 0]), np.ascontiguousarray(pts_u[:, 2]),
+                          px[:, 0].astype(np.int64), px[:, 1].astype(np.int64))
+        xu, zu, xs, ys = grids[key]
+        assert f.probe_pose is not None
+        # voxel indices (R·p + t − origin) / voxel: image pixels have y_U = 0, so each index
+        # is a·x_U + b·z_U + c, in float32 (autobiopsy.volume_kernel)
+        T = f.probe_pose.matrix
+        R = (T[:3, :3] / voxel_m).astype(np.float32)
+        off = ((T[:3, 3] - origin) / voxel_m).astype(np.float32)
+        accumulate_frame(np.ascontiguousarray(f.image, dtype=np.uint8), xs, ys, xu, zu, R, off,
+                         dims_i, ignore_zero, sums, hits)
     mean = np.divide(sums, hits, out=np.zeros(nvox), where=hits > 0)
     shape = (int(dims[0]), int(dims[1]), int(dims[2]))
     data = np.clip(np.rint(mean), 0, 255).astype(np.uint8).reshape(shape)
