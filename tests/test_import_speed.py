@@ -20,7 +20,7 @@ PROFILES = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "profiles").glob("*.
 
 HEAVY = frozenset({
     "open3d", "pybullet", "sklearn", "cv2", "pinocchio", "pyrealsense2", "scipy",
-    "matplotlib", "skimage", "nibabel", "ray", "selenium", "pyigtl", "dynamixel_sdk",
+    "matplotlib", "skimage", "nibabel", "ray", "selenium", "pyigtl", "dynamixel_sdk", "numba",
 })
 """Top-level packages a light command must not import."""
 

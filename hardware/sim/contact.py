@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
 
-from autobiopsy.hardware.sim.contact_kernel import face_contact
 from autobiopsy.hardware.sim.error_model import ErrorModel
 from autobiopsy.hardware.sim.needle_forces import kelvinlet_displacement
 from autobiopsy.hardware.sim.phantom import Phantom
@@ -168,6 +167,11 @@ class TissueContact:
         self._noise_i = 0
         self._k_i = cfg.stiffness_n_per_m / self._n
         self._d_i = cfg.damping_n_s_per_m / self._n
+        # compiled on first use; imported here, not with the module, so that loading a
+        # profile (which reads ContactConfig) does not load numba
+        from autobiopsy.hardware.sim.contact_kernel import face_contact
+
+        self._face_contact = face_contact
         self._v = np.zeros(3)  # the step's velocities, reused (the kernel only reads them)
         self._w = np.zeros(3)
         self.state: ContactState = _empty_state()
@@ -208,7 +212,7 @@ class TissueContact:
         else:
             w[:] = angular_velocity_b
         lk, cfg = self._lookup, self.config
-        out = face_contact(T, self._samples_h, self._to_grid, lk.cells, lk.na, lk.nb,
+        out = self._face_contact(T, self._samples_h, self._to_grid, lk.cells, lk.na, lk.nb,
                            lk.border_is_table, lk.table_z, v, w, self._k_i, self._d_i,
                            cfg.friction_coefficient, cfg.friction_velocity_m_s)
         n_touch = int(out[10])
