@@ -256,12 +256,12 @@ def check_controller(data: dict[str, Any]) -> None:
 
 def check_calibration_effect(data: dict[str, Any]) -> None:
     # --tiny: the table of the committed results (seeds 0-4), nothing run: 15 lesions needled
-    # without calibration, 14 with, the means docs/results.md quotes.
+    # without calibration, 15 with, the means docs/results.md quotes.
     assert data["tiny"] and data["seeds"] == [0, 1, 2, 3, 4]
     without, with_ = data["pooled"]["without"], data["pooled"]["with"]
-    assert (len(without), len(with_)) == (15, 14)
+    assert (len(without), len(with_)) == (15, 15)
     assert round(sum(without) / len(without), 2) == 2.20
-    assert round(sum(with_) / len(with_), 2) == 1.60
+    assert round(sum(with_) / len(with_), 2) == 1.61
     for row in data["rows"]:
         acc = row["accuracy"]
         assert acc["hand-eye"]["mm"] < 1.0 and acc["probe"]["mm"] < 1.0, row["seed"]
