@@ -91,6 +91,9 @@ def stamp_pose(ctx: StepContext, delta_s: float) -> tuple[UltrasoundFrame, Any, 
     if not track.covers(t_q) and ctl is not None:
         oldest, newest = track.oldest_s, track.newest_s
         if delta_s < 0.0 and (oldest is None or t_q < oldest):
+            ctx.log.info("the arm's recorded states do not reach back to a frame's time + "
+                         "offset: the probe holds %.1f ms once and a new frame is taken",
+                         -1e3 * delta_s)
             ctl.hold(arm, -delta_s)
             frame = us.frame()
             st = arm.state()
