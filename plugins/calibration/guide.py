@@ -103,12 +103,14 @@ class GuideConfig(Config):
             needle enters (water, agar, skin), where its bend begins; the needle's angle is
             taken there (:func:`bent_needle_angles`). Default: the 5 mm of ``probe_point_m``.
         window_px: half-width across the needle within which its centre is taken
-            (:func:`find_needle_line`); None: 5 px in tissue, 12 px in water. In water the
-            needle's echo is ~17 dB brighter (no tissue loss before it, the TGC set for
-            tissue) and, log-compressed, wider: on ``sim-calibration``'s rig its mean profile
-            falls to half its height 9–12 px from its peak (6–9 in the slab frames of
-            ``test_guide.py``); with 5 px the centroid sat on its flat top, the RANSAC line's
-            tilt stayed and single frames were off by up to 1° (docs/calibration.md).
+            (:func:`find_needle_line`); None: 5 px in tissue, 8 px in water. In water the
+            needle's echo is brighter (no tissue loss before it, the TGC set for tissue:
+            3.5 dB per cm of depth) and, log-compressed, wider: on ``sim-calibration``'s
+            rig its mean profile falls to half its height 9–12 px from its peak (6–9 px in
+            the slab frames of ``test_guide.py``); with 5 px the centroid sat on its flat
+            top, the RANSAC line's tilt stayed and single frames were off by up to 1°. 8 px
+            gave the smallest offset error of 5, 7, 8, 10, 12 and 16 px on 6 seeds
+            (docs/calibration.md).
         fit_bend: fit the sweep's needle bend and take each needle's angle where it enters
             (:func:`bent_needle_angles`), instead of the straight fits' directions (right in
             water only). Off by default: without speckle it recovers the offset within 0.25°
@@ -136,10 +138,10 @@ class GuideConfig(Config):
     window_px: float | None = Field(default=None, gt=1.0, le=30.0)
 
     def centre_window_px(self) -> float:
-        """``window_px``, else 5 px in tissue and 12 px in water (module docstring)."""
+        """``window_px``, else 5 px in tissue and 8 px in water (see ``window_px``)."""
         if self.window_px is not None:
             return float(self.window_px)
-        return 12.0 if self.medium == "water" else 5.0
+        return 8.0 if self.medium == "water" else 5.0
 
     @model_validator(mode="after")
     def _sweep(self) -> GuideConfig:
