@@ -31,6 +31,7 @@ from autobiopsy.engine.rig import Rig, build_rig
 from autobiopsy.engine.steps import STEPS, StepContext, StepSkipped
 from autobiopsy.engine.steps.base import StepFn
 from autobiopsy.errors import AutobiopsyError, Interrupted, PluginError
+from autobiopsy.memory import keep_freed_memory
 from autobiopsy.model import StepRecord, TrialReport
 from autobiopsy.profiles import Profile, load_profile
 from autobiopsy.provenance import provenance
@@ -84,6 +85,7 @@ class Engine:
             ConfigError: only before anything ran: the run folder is locked by another run.
         """
         self._t0 = time.perf_counter()
+        keep_freed_memory()  # freed arrays reused, not faulted in again (autobiopsy.memory)
         self.recorder = RunRecorder(self.run_dir, force=self.force)
         root = logging.getLogger("autobiopsy")
         root.addHandler(self.recorder.log_handler)
