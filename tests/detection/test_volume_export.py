@@ -8,10 +8,12 @@ import json
 import numpy as np
 import pytest
 
+from autobiopsy import transforms as tf
 from autobiopsy.errors import StageError
 from autobiopsy.export.nrrd import read_nrrd, read_nrrd_header, write_nrrd
 from autobiopsy.export.slicer import SCHEMA, markups_document, read_markups, write_markups
 from autobiopsy.export.space import base_to_space_mm, space_mm_to_base
+from autobiopsy.imaging import pixels_to_probe
 from autobiopsy.model import Pose, UltrasoundFrame
 from autobiopsy.volume import Volume, compound
 
@@ -159,3 +161,42 @@ def test_nrrd_files_of_the_earlier_hand_written_writer_still_read(tmp_path):
     assert np.array_equal(back.data, data) and back.data.dtype == np.uint16
     assert np.allclose(back.origin_m, [0.4123, -0.05, 0.0125], atol=1e-12)
     assert np.allclose(back.spacing_m, [0.001, 0.0015, 0.0005], atol=1e-12)
+
+
+def test_compound_is_the_mean_of_the_pixels_in_each_voxel():
+    """The compiled accumulation (framework/volume_kernel.py) against the definition, pixel by
+    pixel: each non-zero sampled pixel goes to the voxel ``rint((R·p + t − origin) / voxel)``
+    (float32, as documented), and a voxel holds the rounded mean of its pixels."""
+    rng = np.random.default_rng(3)
+    frames = []
+    for k in range(6):
+        img = rng.integers(0, 256, (40, 60), dtype=np.uint8)
+        img[:5] = 0
+        R = tf.from_axis_angle([0.2, 1.0, 0.1], 0.2 + 0.3 * k)[:3, :3]
+        frames.append(UltrasoundFrame(
+            image=img, spacing_mm=(0.3, 0.25), origin_px=(30.0, 0.0), timestamp=float(k),
+            probe_pose=Pose(matrix=tf.make(R, [0.4 + 0.002 * k, 0.01 * k, 0.2]),
+                            parent="B", child="U")))
+    voxel = 0.0009
+    vol = compound(frames, voxel_m=voxel, pixel_stride=2)
+    sums = np.zeros(vol.data.shape)
+    hits = np.zeros(vol.data.shape, dtype=np.int64)
+    for f in frames:
+        ys, xs = np.mgrid[0:40:2, 0:60:2]
+        for x, y in zip(xs.ravel(), ys.ravel(), strict=True):
+            value = int(f.image[y, x])
+            if value == 0:
+                continue
+            p = pixels_to_probe(np.array([[x, y]], dtype=float), f.spacing_mm,
+                                f.origin_px).astype(np.float32)[0]
+            T = f.probe_pose.matrix
+            Rv = (T[:3, :3] / voxel).astype(np.float32)
+            off = ((T[:3, 3] - vol.origin_m) / voxel).astype(np.float32)
+            idx = [int(np.rint(Rv[k, 0] * p[0] + Rv[k, 2] * p[2] + off[k])) for k in range(3)]
+            if all(0 <= i < n for i, n in zip(idx, vol.data.shape, strict=True)):
+                sums[tuple(idx)] += value
+                hits[tuple(idx)] += 1
+    assert hits.sum() > 1000
+    mean = np.divide(sums, hits, out=np.zeros_like(sums), where=hits > 0)
+    assert np.array_equal(vol.hits, hits)
+    assert np.array_equal(vol.data, np.clip(np.rint(mean), 0, 255).astype(np.uint8))
