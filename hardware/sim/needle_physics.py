@@ -11,7 +11,10 @@ bends sideways by ``c·s²`` (``deflection_per_m`` = c, ``s`` the length past th
 a direction fixed per run. Lengths in metres, angles in radians; results in the robot base frame B.
 
 Nothing here talks to PyBullet: the world passes the true probe pose and a test of which
-points are in tissue, so the physics runs and is tested on its own.
+points are in tissue, so the physics runs and is tested on its own. The world's test is the
+phantom's tissue: the water bath (``hardware/sim/water_bath.py``) is not in it, so a needle in
+the bath finds no skin entry along the guide's whole travel and runs straight, with its base
+at the pivot (``tests/sim/test_water_bath.py``).
 """
 
 from __future__ import annotations
