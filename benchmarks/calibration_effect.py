@@ -9,10 +9,10 @@ runs ``profiles/sim-impedance.yaml`` with that seed twice, without and with
 ``calibration: FILE``. The calibrations' errors against the injected truth (read from the
 simulated world built for the seed) are kept beside the targeting errors.
 
-Per-kind settings, as docs/calibration.md says the lab does it: the guide is swept in water
-(``deflection_per_m: 0``: the needle does not bend; the procedure's runs keep the default bend);
-the time offset sways the probe over a bead under the flat middle of the mannequin
-(``TimeOffsetConfig.target_m``).
+Per-kind settings, as docs/calibration.md says the lab does it: the guide is swept in the
+profile's water bath (``hardware/sim/water_bath.py``: the default error model, the needle does
+not bend in water); the time offset sways the probe over a bead under the flat middle of the
+mannequin (``TimeOffsetConfig.target_m``).
 
 Resumable: each seed's calibration file keeps the kinds done, and each procedure run is
 written to ``OUT/procedure/seed<S>_<with|without>.json`` as it ends; a rerun skips what exists.
@@ -50,8 +50,6 @@ KINDS = ["time-offset", "hand-eye", "probe", "guide"]
 
 def kind_overrides(kind: str) -> list[str]:
     """The ``--set`` overrides of one calibration kind on ``CAL_PROFILE`` (module docstring)."""
-    if kind == "guide":
-        return ["world.params.errors.needle.deflection_per_m=0.0"]
     if kind == "time-offset":
         from autobiopsy.plugins.calibration.time_offset import TimeOffsetConfig
 

@@ -261,10 +261,13 @@ def check_calibration_effect(data: dict[str, Any]) -> None:
     without, with_ = data["pooled"]["without"], data["pooled"]["with"]
     assert (len(without), len(with_)) == (15, 15)
     assert round(sum(without) / len(without), 2) == 2.20
-    assert round(sum(with_) / len(with_), 2) == 1.61
-    for row in data["rows"]:
+    assert round(sum(with_) / len(with_), 2) == 1.58
+    for row in data["rows"]:  # issue 12's criteria, on every seed
         acc = row["accuracy"]
         assert acc["hand-eye"]["mm"] < 1.0 and acc["probe"]["mm"] < 1.0, row["seed"]
+        assert acc["hand-eye"]["deg"] < 0.3 and acc["probe"]["deg"] < 0.3, row["seed"]
+        assert abs(acc["guide"]["error_deg"]) < 0.5, row["seed"]  # swept in the water bath
+        assert abs(acc["time-offset"]["error_ms"]) < 2.0, row["seed"]
 
 
 CHECKS: dict[str, Callable[[Any], None]] = {

@@ -1,5 +1,5 @@
 # autobiopsy calibration file (autobiopsy calibrate); metres, radians, seconds
-date: '2026-12-15T13:29:11+00:00'
+date: '2026-12-15T16:48:59+00:00'
 profile: /work/main/profiles/sim-calibration.yaml
 results:
   hand-eye:
@@ -45,22 +45,22 @@ results:
   guide:
     kind: guide
     method: guide
-    date: '2026-12-15T13:29:11+00:00'
-    guide: {slope_px_per_rad: 82.6238309329827, intercept_px: 17.40362469978986, offset_rad: 0.007914316911100944}
-    residual_before: {rms_deg: 0.5163788881534057, rms_px: 1.8341684845043598}
-    residual_after: {rms_deg: 0.2470302502105571, rms_px: 1.2825006725485841}
+    date: '2026-12-15T16:48:59+00:00'
+    guide: {slope_px_per_rad: 78.48298808464206, intercept_px: 19.72043956585527, offset_rad: 0.008301137320888744}
+    residual_before: {rms_deg: 0.5440732509214024, rms_px: 1.5765202196538195}
+    residual_after: {rms_deg: 0.2641991499593776, rms_px: 0.9949229992865217}
     views:
       used: 11
       rejected: 0
       reasons: []
     extra:
-      beta0_deg_per_px: 0.6834322258480178
-      beta1_deg: -11.388407150523967
-      fit_rms_px: 0.5521983039598833
+      beta0_deg_per_px: 0.7213282831756453
+      beta1_deg: -13.807213102244237
+      fit_rms_px: 0.476054850673404
       angles_deg: [29.999999999999996, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0, 38.0, 39.0, 40.0]
-      entry_px: [61.24928047833845, 62.347770449988516, 63.62031260575223, 64.56627278767586, 65.53330032928814,
-        66.90767110194167, 69.69285151452951, 71.66394582691714, 72.43827728713914, 73.60732475773821,
-        75.00515235917885]
+      entry_px: [61.56344724236523, 61.27009544018675, 64.03114726240943, 64.98365135611898, 65.58266389934931,
+        67.47418629985924, 69.26234638593724, 70.81770793095271, 71.63157074051188, 72.95412764965087,
+        74.72171233605197]
   time-offset:
     kind: time-offset
     method: time-offset

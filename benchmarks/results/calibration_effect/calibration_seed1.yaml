@@ -1,5 +1,5 @@
 # autobiopsy calibration file (autobiopsy calibrate); metres, radians, seconds
-date: '2026-12-15T13:49:09+00:00'
+date: '2026-12-15T16:49:41+00:00'
 profile: /work/main/profiles/sim-calibration.yaml
 results:
   hand-eye:
@@ -45,22 +45,22 @@ results:
   guide:
     kind: guide
     method: guide
-    date: '2026-12-15T13:49:09+00:00'
-    guide: {slope_px_per_rad: 82.52675920158094, intercept_px: 15.148608543188564, offset_rad: -0.0185789966804624}
-    residual_before: {rms_deg: 1.113968479376837, rms_px: 0.8193551574567461}
-    residual_after: {rms_deg: 0.3282827648897041, rms_px: 0.9952745321264476}
+    date: '2026-12-15T16:49:40+00:00'
+    guide: {slope_px_per_rad: 76.46516596163747, intercept_px: 18.69930580565315, offset_rad: -0.019347864436563153}
+    residual_before: {rms_deg: 1.1323023713915896, rms_px: 0.9503894060863928}
+    residual_after: {rms_deg: 0.23070196469678175, rms_px: 0.8988689403522885}
     views:
       used: 11
       rejected: 0
       reasons: []
     extra:
-      beta0_deg_per_px: 0.6893747193118719
-      beta1_deg: -10.196328264905773
-      fit_rms_px: 0.38379005650627285
+      beta0_deg_per_px: 0.7348607006007569
+      beta1_deg: -13.066663489404714
+      fit_rms_px: 0.5916927322324074
       angles_deg: [29.999999999999996, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0, 38.0, 39.0, 40.0]
-      entry_px: [58.58616721461237, 60.23761634664181, 61.143612794900115, 62.1670319228425, 64.07655633439987,
-        64.87951394157848, 67.37881514010272, 68.84134956108207, 69.54704404228791, 71.12487910647553,
-        73.19212016137482]
+      entry_px: [59.10285630039908, 61.00110004864255, 60.21586731425498, 62.27126033130361, 64.66129351000484,
+        64.6290175177781, 66.99779500266925, 68.26647671842798, 69.13849228754268, 70.85972168878237,
+        72.35751315145029]
   time-offset:
     kind: time-offset
     method: time-offset

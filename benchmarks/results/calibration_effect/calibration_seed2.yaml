@@ -1,5 +1,5 @@
 # autobiopsy calibration file (autobiopsy calibrate); metres, radians, seconds
-date: '2026-12-15T15:14:30+00:00'
+date: '2026-12-15T16:50:24+00:00'
 profile: /work/main/profiles/sim-calibration.yaml
 results:
   hand-eye:
@@ -45,22 +45,21 @@ results:
   guide:
     kind: guide
     method: guide
-    date: '2026-12-15T15:14:30+00:00'
-    guide: {slope_px_per_rad: 76.5153370716694, intercept_px: 20.738717542348937, offset_rad: 0.008420237360427267}
-    residual_before: {rms_deg: 0.6151689310170656, rms_px: 1.4712475053673884}
-    residual_after: {rms_deg: 0.3816812014268984, rms_px: 0.9476082139067117}
+    date: '2026-12-15T16:50:24+00:00'
+    guide: {slope_px_per_rad: 74.6421619367546, intercept_px: 22.030159388820596, offset_rad: 0.005811393185518568}
+    residual_before: {rms_deg: 0.4068722406694666, rms_px: 1.5237003056511869}
+    residual_after: {rms_deg: 0.23383141293864274, rms_px: 1.112861100329916}
     views:
       used: 11
       rejected: 0
       reasons: []
     extra:
-      beta0_deg_per_px: 0.7306182391328482
-      beta1_deg: -14.301590648147547
-      fit_rms_px: 0.6664528757282321
+      beta0_deg_per_px: 0.7552845878283438
+      beta1_deg: -16.07722403984202
+      fit_rms_px: 0.5261849654733594
       angles_deg: [29.999999999999996, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0, 38.0, 39.0, 40.0]
-      entry_px: [62.00993748307951, 61.34339508968074, 62.257548072212764, 64.90636952481418, 66.76740203069063,
-        67.25907046515908, 69.51973785785373, 70.02409019954217, 70.9214987661122, 72.97245558330545,
-        74.29054356034224]
+      entry_px: [61.84954761202637, 63.12781480476025, 62.74178012821041, 64.80167708689292, 65.9240828377469,
+        67.15826515805702, 69.2300487771854, 69.77345536612174, 71.75445996175655, 72.8756206254335, 74.65432326105028]
   time-offset:
     kind: time-offset
     method: time-offset

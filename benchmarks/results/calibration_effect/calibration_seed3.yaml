@@ -1,5 +1,5 @@
 # autobiopsy calibration file (autobiopsy calibrate); metres, radians, seconds
-date: '2026-12-15T14:09:47+00:00'
+date: '2026-12-15T16:51:06+00:00'
 profile: /work/main/profiles/sim-calibration.yaml
 results:
   hand-eye:
@@ -45,22 +45,22 @@ results:
   guide:
     kind: guide
     method: guide
-    date: '2026-12-15T14:09:47+00:00'
-    guide: {slope_px_per_rad: 75.48828466726, intercept_px: 19.725665095727138, offset_rad: -0.011614886044095026}
-    residual_before: {rms_deg: 0.7033808437940954, rms_px: 0.5627192715960444}
-    residual_after: {rms_deg: 0.22776242865278223, rms_px: 0.7085274680700145}
+    date: '2026-12-15T16:51:06+00:00'
+    guide: {slope_px_per_rad: 74.86681134037974, intercept_px: 20.356969376379656, offset_rad: -0.015125969551189914}
+    residual_before: {rms_deg: 0.9000736960008467, rms_px: 0.40390542912142774}
+    residual_after: {rms_deg: 0.24298791648145066, rms_px: 1.1198445426829036}
     views:
       used: 11
       rejected: 0
       reasons: []
     extra:
-      beta0_deg_per_px: 0.7476483027811012
-      beta1_deg: -14.224292564589051
-      fit_rms_px: 0.5134310035445798
+      beta0_deg_per_px: 0.7574492138585431
+      beta1_deg: -15.06019872202266
+      fit_rms_px: 0.42074953308084223
       angles_deg: [29.999999999999996, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0, 38.0, 39.0, 40.0]
-      entry_px: [59.90617954699722, 61.204651048947945, 60.80090844563871, 62.77430543834631, 64.76083491753641,
-        65.80882998424777, 66.96315044201364, 67.91034931491052, 70.07249201728962, 71.13991868661935,
-        72.88555514913008]
+      entry_px: [59.48823011173692, 61.592921640968484, 62.26130691403756, 62.58996679678576, 64.87838363087351,
+        65.81099877028385, 67.64140832811381, 68.56489307489274, 70.1660444589135, 70.88713025506027,
+        73.11423712674629]
   time-offset:
     kind: time-offset
     method: time-offset

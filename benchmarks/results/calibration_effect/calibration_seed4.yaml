@@ -1,5 +1,5 @@
 # autobiopsy calibration file (autobiopsy calibrate); metres, radians, seconds
-date: '2026-12-15T14:15:54+00:00'
+date: '2026-12-15T16:51:48+00:00'
 profile: /work/main/profiles/sim-calibration.yaml
 results:
   hand-eye:
@@ -45,21 +45,22 @@ results:
   guide:
     kind: guide
     method: guide
-    date: '2026-12-15T14:15:54+00:00'
-    guide: {slope_px_per_rad: 73.90749428906284, intercept_px: 21.062297715426077, offset_rad: -0.013575385075513056}
-    residual_before: {rms_deg: 0.8430259038010264, rms_px: 0.5858690533516595}
-    residual_after: {rms_deg: 0.3251165129214485, rms_px: 1.1991390511890168}
+    date: '2026-12-15T16:51:48+00:00'
+    guide: {slope_px_per_rad: 72.75957477299158, intercept_px: 21.584847793669542, offset_rad: -0.013853350684064377}
+    residual_before: {rms_deg: 0.8308157937454133, rms_px: 0.4901186986233596}
+    residual_after: {rms_deg: 0.24542623124998864, rms_px: 1.000063602723819}
     views:
       used: 11
       rejected: 0
       reasons: []
     extra:
-      beta0_deg_per_px: 0.7610375224358574
-      beta1_deg: -15.388154952812666
-      fit_rms_px: 0.5571726086154661
+      beta0_deg_per_px: 0.7789442052318132
+      beta1_deg: -16.434576024403846
+      fit_rms_px: 0.42005945851457666
       angles_deg: [29.999999999999996, 31.0, 32.0, 33.0, 34.0, 35.0, 36.0, 37.0, 38.0, 39.0, 40.0]
-      entry_px: [59.81982303888965, 61.292912829849556, 62.716904478566434, 62.96550471097599, 63.848155503809835,
-        66.77715801838045, 67.7019604312687, 68.7051552309363, 70.87493632150507, 71.67160430601345, 71.93387013806657]
+      entry_px: [59.75061531868186, 60.92246142158618, 62.37387636616995, 63.58050675080442, 64.02422639483548,
+        65.90215763947455, 67.7495231238059, 68.30434773768557, 70.75539779780698, 71.08355459903281,
+        71.89590330426934]
   time-offset:
     kind: time-offset
     method: time-offset
