@@ -63,13 +63,15 @@ def autobiopsy_step_finished(record: StepRecord, run_id: str, run_dir: str) -> N
 
 @hookspec
 def autobiopsy_frame_acquired(
-    frame: UltrasoundFrame, detections: list[Detection], arm_state: ArmState, run_id: str,
-    run_dir: str,
+    frame: UltrasoundFrame, detections: list[Detection], arm_state: ArmState, tool: ToolModel,
+    run_id: str, run_dir: str,
 ) -> None:
     """An ultrasound frame was acquired during the scan and run through the detector.
 
-    ``frame.probe_pose`` is ``T_B^U`` (base frame, metres); ``arm_state`` is the arm's state
-    read with the frame (flange pose, measured contact force in newtons, arm clock)."""
+    ``frame.probe_pose`` is ``T_B^U`` (base frame, metres) at the time the frame shows (its
+    timestamp plus a calibrated time offset); ``arm_state`` is the arm's state read with the
+    frame (flange pose, measured contact force in newtons, arm clock), and ``tool`` the tool
+    model the pose was stamped with (``T_E^U``, ``T_E^C``)."""
 
 
 @hookspec

@@ -165,14 +165,15 @@ class StreamRecorder:
 
     @hookimpl
     def autobiopsy_frame_acquired(self, frame: UltrasoundFrame, arm_state: ArmState,
-                                  run_dir: str) -> None:
+                                  tool: ToolModel, run_dir: str) -> None:
         """Append the frame, with ``T_B^U`` interpolated at its timestamp, and the arm state
         read with it."""
         self._open(run_dir)
+        self._remember(tool)
         assert self._arm is not None and self._us is not None
         self._arm.write(arm_state_to_json(arm_state, event="frame", index=self._frames))
         self._states.append(arm_state)
-        self._us.append(frame, self._probe_mm(frame, arm_state))
+        self._us.append(frame, self._probe_mm(frame))
         self._frames += 1
         if self._frames == 1:
             self._write_manifest(complete=False, status=None)
@@ -197,22 +198,18 @@ class StreamRecorder:
         return interpolate_pose([times[i] for i in order],
                                 [states[i].flange_pose.matrix for i in order], t)
 
-    def _probe_mm(self, frame: UltrasoundFrame, state: ArmState) -> np.ndarray | None:
+    def _probe_mm(self, frame: UltrasoundFrame) -> np.ndarray | None:
         """``T_B^U`` (mm) at the frame's timestamp from the arm states so far (linear + SLERP
-        between the two around it); None when the frame's time is outside them."""
+        between the two around it) and the run's tool; None when the frame's time is outside
+        them."""
         T_B_E, inside = self._flange_at(frame, self._states[-RECENT_STATES:])
         if not inside and len(self._states) > RECENT_STATES:  # an older frame time
             T_B_E, inside = self._flange_at(frame, self._states)
         if not inside:
             return None
-        if self._tool is not None:
-            T_E_U = np.asarray(self._tool.T_E_U.matrix)
-        elif frame.probe_pose is not None:  # no capture yet: the engine's stamp gives T_E^U
-            T_E_U = np.linalg.inv(np.asarray(state.flange_pose.matrix)) @ np.asarray(
-                frame.probe_pose.matrix)
-        else:
+        if self._tool is None:
             return None
-        T = T_B_E @ T_E_U
+        T = T_B_E @ np.asarray(self._tool.T_E_U.matrix)
         T[:3, 3] *= 1e3
         return T
 

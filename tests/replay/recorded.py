@@ -79,7 +79,7 @@ def record(run_dir: Path, n_frames: int = 3, *, finish: bool = True,
     frames, states = [], []
     for k in range(n_frames):
         f, s = frame(k, 2 * k + 1.5, rng), state(2 * k + 2.0, k + 1)
-        rec.autobiopsy_frame_acquired(frame=f, arm_state=s, run_dir=str(run_dir))
+        rec.autobiopsy_frame_acquired(frame=f, arm_state=s, tool=TOOL, run_dir=str(run_dir))
         frames.append(f)
         states.append(s)
     if finish:

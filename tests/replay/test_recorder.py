@@ -101,7 +101,8 @@ def test_frames_of_another_size_stay_in_the_parts_and_replay(tmp_path):
     rec = got["recorder"]
     rng = np.random.default_rng(2)
     odd = frame(2, 5.5, rng).model_copy(update={"image": np.zeros((10, 12), np.uint8)})
-    rec.autobiopsy_frame_acquired(frame=odd, arm_state=state(6.0, 3), run_dir=str(tmp_path))
+    rec.autobiopsy_frame_acquired(frame=odd, arm_state=state(6.0, 3), tool=TOOL,
+                                  run_dir=str(tmp_path))
     rec.autobiopsy_run_finished(report=SimpleNamespace(status="completed"),
                                 run_dir=str(tmp_path))
     folder = tmp_path / "recording"
@@ -122,14 +123,16 @@ def test_the_host_clock_is_used_when_both_streams_carry_it(tmp_path):
     b = state(101.0, 1).model_copy(update={"host_time_s": 11.0})
     f0 = frame(0, 5000.0, rng).model_copy(update={"host_time_s": 9.5})
     f1 = frame(1, 5000.9, rng).model_copy(update={  # a quarter of the way on the host clock
-        "host_time_s": 10.25, "probe_pose": TOOL.probe_pose(b.flange_pose)})  # engine's stamp
-    rec.autobiopsy_frame_acquired(frame=f0, arm_state=a, run_dir=str(tmp_path))
-    rec.autobiopsy_frame_acquired(frame=f1, arm_state=b, run_dir=str(tmp_path))
+        # stamped by the engine at another state's pose (as with a calibrated time offset):
+        # the recording keeps the pose at the frame's own time, from the tool
+        "host_time_s": 10.25, "probe_pose": TOOL.probe_pose(a.flange_pose)})
+    rec.autobiopsy_frame_acquired(frame=f0, arm_state=a, tool=TOOL, run_dir=str(tmp_path))
+    rec.autobiopsy_frame_acquired(frame=f1, arm_state=b, tool=TOOL, run_dir=str(tmp_path))
     rec.autobiopsy_run_finished(report=SimpleNamespace(status="completed"),
                                 run_dir=str(tmp_path))
     seq = read_ultrasound(tmp_path / "recording")
     assert seq.meta[0]["probe_to_reference_mm"] is None  # before every arm state: INVALID
-    # no capture, so no tool recorded: T_E^U comes from the engine's stamp and the state
+    # no capture: the tool comes with the frames
     flange, inside = interpolate_pose([10.0, 11.0], [a.flange_pose.matrix,
                                                      b.flange_pose.matrix], 10.25)
     assert inside

@@ -176,7 +176,8 @@ class Scan(Step):
                 sink.append(pts)
             ctx.recorder.frame(frame, dets, save == "all" or (save == "detections" and bool(dets)))
             ctx.notify("autobiopsy_frame_acquired", frame=frame, detections=dets,
-                       arm_state=arm_state, run_id=ctx.run_id, run_dir=str(ctx.run_dir))
+                       arm_state=arm_state, tool=arm.tool, run_id=ctx.run_id,
+                       run_dir=str(ctx.run_dir))
 
         ctl.follow(arm, path, at_waypoint)
         report.contact = contact_summary([m for m in motions[first_motion:] if not m.skipped],
