@@ -198,23 +198,50 @@ def estimate_time_offset(frame_times_s: Sequence[float], pixels: FloatArray, tra
 
 
 def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 30.0,
-                 min_pixels: int = 30, iterations: int = 4) -> FloatArray | None:
+                 min_pixels: int = 30, iterations: int = 4,
+                 search_px: float | None = None) -> FloatArray | None:
     """The centroid (x, y) of the bright target nearest ``near_px``: within ``window_px``,
     the pixels brighter than midway between the window's 5th percentile and its maximum
     (after a 2 px Gaussian blur against speckle), weighted by their brightness above that
     level; the window is then re-centred on the centroid and the centroid taken again
     (``iterations`` times in all), so the result does not lean towards the first guess (the
-    arm's pose, which is what is being tested). None when fewer than ``min_pixels`` pass."""
+    arm's pose, which is what is being tested). With ``search_px`` (> ``window_px``) the
+    first window is centred on the brightest blurred pixel within ``search_px`` of
+    ``near_px`` instead: the frames lag the arm, so the target can be farther from the pixel
+    the arm's pose predicts than one window. None when fewer than ``min_pixels`` pass."""
     import cv2
 
     img = cv2.GaussianBlur(np.asarray(image, dtype=np.float32), (0, 0), 2.0)
     centre: FloatArray | None = np.asarray(near_px, dtype=float)
+    if search_px is not None and search_px > window_px:
+        centre = _brightest(img, np.asarray(near_px, dtype=float), search_px)
+        if centre is None:
+            return None
     for _ in range(max(1, iterations)):
         assert centre is not None
         centre = _bright_centroid(img, centre, window_px, min_pixels)
         if centre is None:
             return None
     return centre
+
+
+def _brightest(img: NDArray[Any], near_px: FloatArray, radius_px: float) -> FloatArray | None:
+    """The pixel (x, y) of ``img``'s maximum within ``radius_px`` of ``near_px`` (None when
+    the disc misses the image)."""
+    h, w = img.shape
+    x0, y0 = (float(v) for v in near_px)
+    r = math.ceil(radius_px)
+    i0, i1 = max(0, int(y0) - r), min(h, int(y0) + r + 1)
+    j0, j1 = max(0, int(x0) - r), min(w, int(x0) + r + 1)
+    if i0 >= i1 or j0 >= j1:
+        return None
+    yy, xx = np.mgrid[i0:i1, j0:j1]
+    win = np.where((xx - x0) ** 2 + (yy - y0) ** 2 <= radius_px**2, img[i0:i1, j0:j1],
+                   -np.inf)
+    k = int(np.argmax(win))
+    if not np.isfinite(win.flat[k]):
+        return None
+    return np.array([float(xx.flat[k]), float(yy.flat[k])])
 
 
 def _bright_centroid(img: NDArray[Any], near_px: FloatArray, window_px: float,
@@ -298,6 +325,9 @@ class TimeOffsetCalibrator(Calibrator):
         found: list[FloatArray] = []
         reasons: list[str] = []
         next_frame = t0 + cfg.frame_period_s
+        # how far (mm) the target can be from where the arm's pose predicts it: the sway's
+        # top speed times the largest offset searched
+        lag_mm = 1e3 * 2.0 * math.pi * cfg.amplitude_m / cfg.period_s * cfg.search_s
         try:
             steps = round(duration / dt)
             for k in range(1, steps + 2 * lead + 1):
@@ -318,7 +348,9 @@ class TimeOffsetCalibrator(Calibrator):
                     near = probe_to_pixels((np.linalg.inv(pose_now)
                                             @ np.append(cfg.target_m, 1.0))[:3],
                                            frame.spacing_mm, frame.origin_px)[0]
-                    pixel = target_pixel(frame.image, near, cfg.window_px)
+                    pixel = target_pixel(frame.image, near, cfg.window_px,
+                                         search_px=cfg.window_px + lag_mm / min(
+                                             frame.spacing_mm))
                     if pixel is None:
                         reasons.append(f"frame at {frame.timestamp:.3f} s: no target")
                         continue

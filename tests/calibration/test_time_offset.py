@@ -65,6 +65,20 @@ def test_a_track_needs_increasing_times_and_a_blank_frame_has_no_target() -> Non
     assert found is not None and found == pytest.approx([42.0, 32.0], abs=0.2)
 
 
+def test_a_target_beyond_one_window_is_found_by_the_wider_first_search() -> None:
+    """Frames lag the arm: the bead can lie farther from the predicted pixel than one window.
+    Within ``search_px`` the brightest spot starts the search; without it, the window around
+    the prediction holds only speckle and its centroid is not the bead."""
+    rng = np.random.default_rng(0)
+    img = rng.integers(20, 60, (160, 160)).astype(np.uint8)
+    img[78:83, 118:123] = 255  # the bead at (120, 80), 50 px from the prediction
+    near = np.array([70.0, 80.0])
+    found = target_pixel(img, near, window_px=20.0, min_pixels=5, search_px=70.0)
+    assert found is not None and found == pytest.approx([120.0, 80.0], abs=0.3)
+    plain = target_pixel(img, near, window_px=20.0, min_pixels=5)
+    assert plain is None or np.hypot(*(plain - [120.0, 80.0])) > 20.0
+
+
 def test_a_delay_beyond_the_search_is_refused_not_clipped() -> None:
     track, stamps, pixels = _recording(0.3, 3)
     with pytest.raises(CalibrationError, match="edge of the search"):

@@ -21,7 +21,9 @@ from autobiopsy.profiles import load_profile
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("latency_s", [0.0, ErrorModel().ultrasound.latency_s])
+# 0 and the default 50 ms; 150 ms: a slow stream, whose frames show the bead ~7 mm from where
+# the arm's pose puts it at the sway's top speed (found by target_pixel's wider first search)
+@pytest.mark.parametrize("latency_s", [0.0, ErrorModel().ultrasound.latency_s, 0.15])
 def test_recovers_the_injected_latency_on_the_simulated_rig(latency_s: float) -> None:
     config = TimeOffsetConfig()  # the bead, put where the defaults look for it
     registry = default_registry()
