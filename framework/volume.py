@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from autobiopsy.errors import StageError
 from autobiopsy.imaging import pixels_to_probe
 from autobiopsy.model import UltrasoundFrame
-from autobiopsy.volume_kernel import accumulate_frame
+from autobiopsy.volume_kernel import accumulate_frame, finish_volume
 
 FloatArray = NDArray[np.float64]
 
@@ -148,8 +148,9 @@ def compound(
         off = ((T[:3, 3] - origin) / voxel_m).astype(np.float32)
         accumulate_frame(np.ascontiguousarray(f.image, dtype=np.uint8), xs, ys, xu, zu, R, off,
                          dims_i, ignore_zero, sums, hits)
-    mean = np.divide(sums, hits, out=np.zeros(nvox), where=hits > 0)
     shape = (int(dims[0]), int(dims[1]), int(dims[2]))
-    data = np.clip(np.rint(mean), 0, 255).astype(np.uint8).reshape(shape)
-    return Volume(data=data, origin_m=origin, spacing_m=np.full(3, float(voxel_m)),
-                  hits=np.minimum(hits, np.iinfo(np.int32).max).astype(np.int32).reshape(shape))
+    data = np.empty(nvox, dtype=np.uint8)
+    counts = np.empty(nvox, dtype=np.int32)
+    finish_volume(sums, hits, data, counts)
+    return Volume(data=data.reshape(shape), origin_m=origin,
+                  spacing_m=np.full(3, float(voxel_m)), hits=counts.reshape(shape))

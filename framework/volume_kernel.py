@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["accumulate_frame"]
+__all__ = ["accumulate_frame", "finish_volume"]
 
 
 @njit(cache=True, nogil=True)
@@ -46,3 +46,22 @@ def accumulate_frame(image: NDArray[np.uint8], xs: NDArray[np.int64], ys: NDArra
         flat = (i0 * d1 + i1) * d2 + i2
         sums[flat] += value
         hits[flat] += 1
+
+
+@njit(cache=True, nogil=True)
+def finish_volume(sums: NDArray[np.float64], hits: NDArray[np.int64], data: NDArray[np.uint8],
+                  counts: NDArray[np.int32]) -> None:  # pragma: no cover - compiled
+    """Each voxel's rounded mean (``rint(sums / hits)``, clipped to 0..255; 0 where no pixel
+    fell) into ``data`` and its hit count, saturated at the int32 maximum, into ``counts``
+    (flat, in place): the same values as numpy's ``divide``/``rint``/``clip`` over the grid,
+    without its four temporary grids."""
+    top = np.iinfo(np.int32).max
+    for i in range(sums.shape[0]):
+        h = hits[i]
+        if h > 0:
+            m = np.rint(sums[i] / h)
+            data[i] = np.uint8(min(max(m, 0.0), 255.0))
+            counts[i] = np.int32(min(h, top))
+        else:
+            data[i] = 0
+            counts[i] = 0
