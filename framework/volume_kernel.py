@@ -12,13 +12,14 @@ numbers (uint8 pixel values), exact in float64 in any order.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from autobiopsy.jit import kernel
 
 __all__ = ["accumulate_frame", "finish_volume"]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def accumulate_frame(image: NDArray[np.uint8], xs: NDArray[np.int64], ys: NDArray[np.int64],
                      xu: NDArray[np.float32], zu: NDArray[np.float32], R: NDArray[np.float32],
                      off: NDArray[np.float32], dims: NDArray[np.int64], ignore_zero: bool,
@@ -48,7 +49,7 @@ def accumulate_frame(image: NDArray[np.uint8], xs: NDArray[np.int64], ys: NDArra
         hits[flat] += 1
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def finish_volume(sums: NDArray[np.float64], hits: NDArray[np.int64], data: NDArray[np.uint8],
                   counts: NDArray[np.int32]) -> None:  # pragma: no cover - compiled
     """Each voxel's rounded mean (``rint(sums / hits)``, clipped to 0..255; 0 where no pixel

@@ -7,7 +7,7 @@ same quantities in one pass over the ~27 face samples, compiled by numba (``cach
 machine code is kept next to this file after the first run). It is the formula of the
 contact module's docstring, sample by sample; only the order of the floating-point sums
 differs from the numpy version (the results agree to rounding, ~1e-15 relative;
-``tests/sim/test_contact_kernel.py``).
+``tests/sim/test_fast_paths.py``).
 
 Inputs are the contact model's fixed tables (homogeneous face samples in U, the map from a
 base point to its skin-grid coordinates, the skin lookup's per-cell bilinear coefficients)
@@ -19,8 +19,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from autobiopsy.jit import kernel
 
 __all__ = ["OUT_SIZE", "face_contact"]
 
@@ -31,7 +32,7 @@ OUT_SIZE = 12
 centre normal (3), touching samples, mean indentation."""
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def face_contact(T: FloatArray, samples_h: FloatArray, to_grid: FloatArray,
                  cells: FloatArray, na: int, nb: int, border_is_table: bool,
                  table_z: float, v: FloatArray, w: FloatArray, k_i: float, d_i: float,

@@ -18,8 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from autobiopsy.jit import kernel
 
 __all__ = ["impedance_torque", "rotation_log"]
 
@@ -28,7 +29,7 @@ FloatArray = NDArray[np.float64]
 _NEAR_PI = 1e-6  # below this 1 + cos θ, the axis comes from the symmetric part
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def rotation_log(R: FloatArray) -> FloatArray:  # pragma: no cover - compiled
     """The rotation vector ω (3,) with ``exp([ω]×) = R``, |ω| = θ in [0, π], for a rotation
     matrix R (3, 3): θ = atan2(|v|/2, (tr R − 1)/2) with v the vee of R − Rᵀ (accurate for
@@ -66,7 +67,7 @@ def rotation_log(R: FloatArray) -> FloatArray:  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def impedance_torque(T: FloatArray, T_sp: FloatArray, J: FloatArray, M: FloatArray,
                      nle: FloatArray, q: FloatArray, dq: FloatArray, dq_ref: FloatArray,
                      ddq_ref: FloatArray, q_null: FloatArray, K: FloatArray, D: FloatArray,
