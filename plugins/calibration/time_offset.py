@@ -225,9 +225,11 @@ def target_pixel(image: NDArray[Any], near_px: FloatArray, window_px: float = 30
     return centre
 
 
-def _brightest(img: NDArray[Any], near_px: FloatArray, radius_px: float) -> FloatArray | None:
-    """The pixel (x, y) of ``img``'s maximum within ``radius_px`` of ``near_px`` (None when
-    the disc misses the image)."""
+def _disc(img: NDArray[Any], near_px: FloatArray, radius_px: float
+          ) -> tuple[NDArray[Any], NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]] | None:
+    """The square of ``img`` around the disc of ``radius_px`` about ``near_px`` (x, y), clipped
+    to the image: (pixels, their row and column indices, which lie in the disc); None when the
+    disc misses the image."""
     h, w = img.shape
     x0, y0 = (float(v) for v in near_px)
     r = math.ceil(radius_px)
@@ -236,26 +238,29 @@ def _brightest(img: NDArray[Any], near_px: FloatArray, radius_px: float) -> Floa
     if i0 >= i1 or j0 >= j1:
         return None
     yy, xx = np.mgrid[i0:i1, j0:j1]
-    win = np.where((xx - x0) ** 2 + (yy - y0) ** 2 <= radius_px**2, img[i0:i1, j0:j1],
-                   -np.inf)
-    k = int(np.argmax(win))
-    if not np.isfinite(win.flat[k]):
+    return img[i0:i1, j0:j1], yy, xx, (xx - x0) ** 2 + (yy - y0) ** 2 <= radius_px**2
+
+
+def _brightest(img: NDArray[Any], near_px: FloatArray, radius_px: float) -> FloatArray | None:
+    """The pixel (x, y) of ``img``'s maximum within ``radius_px`` of ``near_px`` (None when
+    the disc misses the image)."""
+    disc = _disc(img, near_px, radius_px)
+    if disc is None:
+        return None
+    win, yy, xx, inside = disc
+    masked = np.where(inside, win, -np.inf)
+    k = int(np.argmax(masked))
+    if not np.isfinite(masked.flat[k]):
         return None
     return np.array([float(xx.flat[k]), float(yy.flat[k])])
 
 
 def _bright_centroid(img: NDArray[Any], near_px: FloatArray, window_px: float,
                      min_pixels: int) -> FloatArray | None:
-    h, w = img.shape
-    x0, y0 = (float(v) for v in near_px)
-    r = math.ceil(window_px)
-    i0, i1 = max(0, int(y0) - r), min(h, int(y0) + r + 1)
-    j0, j1 = max(0, int(x0) - r), min(w, int(x0) + r + 1)
-    if i0 >= i1 or j0 >= j1:
+    disc = _disc(img, near_px, window_px)
+    if disc is None:
         return None
-    win = img[i0:i1, j0:j1]
-    yy, xx = np.mgrid[i0:i1, j0:j1]
-    inside = (xx - x0) ** 2 + (yy - y0) ** 2 <= window_px**2
+    win, yy, xx, inside = disc
     vals = win[inside]
     if vals.size < min_pixels:
         return None
