@@ -1,5 +1,5 @@
 """What the Dynamixel needle guide and its simulated twin share: one motor's encoder-count
-conversions and the configuration sequence of an axis.
+conversions, the configuration sequence of an axis and the guide's state from one poll.
 
 ``needle_driver: dynamixel-ings`` (``needle_guide.py``) runs the sequence over the wire;
 ``needle_driver: pybullet-xm`` (``hardware/emulated_lab/twin_guide.py``) runs the same
@@ -16,11 +16,16 @@ from __future__ import annotations
 import math
 from typing import Any, Protocol
 
+from autobiopsy.devices import NeedleState
 from autobiopsy.errors import NeedleError
 from autobiopsy.hardware.dynamixel import control_table as ct
 from autobiopsy.hardware.dynamixel.control_table import OperatingMode, Reg
 
-__all__ = ["GuideAxis", "GuideAxisSetup"]
+__all__ = ["GuideAxis", "GuideAxisSetup", "Poll", "guide_state"]
+
+Poll = dict[int, tuple[int, int, int, int]]
+"""One sync read of the guide's motors: ID → (hardware error, Present Velocity units, Present
+Position pulses, Present Current mA)."""
 
 #: The largest Profile Velocity / Velocity Limit of the XC330-T288 (control table units).
 MAX_VELOCITY_UNITS = 2047
@@ -155,3 +160,17 @@ class GuideAxisSetup:
             raise NeedleError(f"speed {speed:g} needs {units} velocity units on ID {axis.id}; "
                               f"the XC330-T288 allows {MAX_VELOCITY_UNITS}")
         return max(units, 1)
+
+
+def guide_state(angle: GuideAxis, depth: GuideAxis, poll: Poll, homed: bool) -> NeedleState:
+    """The guide's :class:`~autobiopsy.model.NeedleState` from one poll of its two motors:
+    joint values (0 before homing; the depth also once its reference is known), moving when
+    either motor turns, every motor's hardware error named, currents in amperes."""
+    a, d = poll[angle.id], poll[depth.id]
+    faults = tuple(f"ID {i}: {name}" for i, (hw, *_r) in poll.items()
+                   for name in ct.hardware_error_names(hw))
+    return NeedleState(
+        angle_rad=angle.value(a[2]) if homed else 0.0,
+        depth_m=depth.value(d[2]) if homed or depth.ref is not None else 0.0,
+        homed=homed, moving=a[1] != 0 or d[1] != 0, faults=faults,
+        motor_current_a=(a[3] * ct.CURRENT_UNIT_A, d[3] * ct.CURRENT_UNIT_A))

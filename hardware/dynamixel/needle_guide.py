@@ -62,7 +62,7 @@ from autobiopsy.errors import (
 )
 from autobiopsy.hardware.dynamixel import control_table as ct
 from autobiopsy.hardware.dynamixel.control_table import Reg
-from autobiopsy.hardware.dynamixel.guide_motion import GuideAxis, GuideAxisSetup
+from autobiopsy.hardware.dynamixel.guide_motion import GuideAxis, GuideAxisSetup, guide_state
 from autobiopsy.model import Config
 from autobiopsy.tool import NeedleGuideGeometry
 
@@ -503,15 +503,7 @@ class DxlNeedleDriver(GuideAxisSetup, NeedleDriver):
                 raise self._fault(dxl_id, hw, "needle guide")
 
     def _state(self, poll: dict[int, tuple[int, int, int, int]]) -> NeedleState:
-        a, d = poll[self._angle.id], poll[self._depth.id]
-        faults = tuple(f"ID {i}: {name}" for i, (hw, *_r) in poll.items()
-                       for name in ct.hardware_error_names(hw))
-        homed = self._homed
-        return NeedleState(
-            angle_rad=self._angle.value(a[2]) if homed else 0.0,
-            depth_m=self._depth.value(d[2]) if homed or self._depth.ref is not None else 0.0,
-            homed=homed, moving=a[1] != 0 or d[1] != 0, faults=faults,
-            motor_current_a=(a[3] * ct.CURRENT_UNIT_A, d[3] * ct.CURRENT_UNIT_A))
+        return guide_state(self._angle, self._depth, poll, self._homed)
 
 
 def make_needle_driver(config: DxlNeedleConfig, context: BuildContext) -> DxlNeedleDriver:

@@ -35,7 +35,12 @@ from autobiopsy.errors import DeviceDisconnected, DeviceFault, NeedleError
 from autobiopsy.hardware.dynamixel import control_table as ct
 from autobiopsy.hardware.dynamixel.control_table import Reg
 from autobiopsy.hardware.dynamixel.emulator import EmulatedServo, ServoSpec
-from autobiopsy.hardware.dynamixel.guide_motion import GuideAxis, GuideAxisSetup
+from autobiopsy.hardware.dynamixel.guide_motion import (
+    GuideAxis,
+    GuideAxisSetup,
+    Poll,
+    guide_state,
+)
 from autobiopsy.hardware.dynamixel.protocol import StatusPacket, encode_status
 from autobiopsy.hardware.emulated_lab.config import XmTwinConfig
 from autobiopsy.hardware.emulated_lab.lab import EmulatedLab, GuideLabBackend, GuideMechanics
@@ -44,7 +49,6 @@ from autobiopsy.hardware.sim.world import SimWorld, world_from_context
 __all__ = ["XmTwinConfig", "XmTwinNeedleDriver", "make_needle_driver", "shared_lab"]
 
 _STATE_ADDR, _STATE_LEN = Reg.MOVING, Reg.PRESENT_POSITION + 4 - Reg.MOVING  # 122..135
-Poll = dict[int, tuple[int, int, int, int]]  # ID → (hw error, velocity units, pulses, mA)
 
 
 def shared_lab(world: SimWorld) -> EmulatedLab:
@@ -315,15 +319,7 @@ class XmTwinNeedleDriver(GuideAxisSetup, NeedleDriver):
                                   device=self.name)
 
     def _state(self, poll: Poll) -> NeedleState:
-        a, d = poll[self._angle.id], poll[self._depth.id]
-        faults = tuple(f"ID {i}: {name}" for i, (hw, *_r) in poll.items()
-                       for name in ct.hardware_error_names(hw))
-        homed = self._homed
-        return NeedleState(
-            angle_rad=self._angle.value(a[2]) if homed else 0.0,
-            depth_m=self._depth.value(d[2]) if homed or self._depth.ref is not None else 0.0,
-            homed=homed, moving=a[1] != 0 or d[1] != 0, faults=faults,
-            motor_current_a=(a[3] * ct.CURRENT_UNIT_A, d[3] * ct.CURRENT_UNIT_A))
+        return guide_state(self._angle, self._depth, poll, self._homed)
 
 
 def make_needle_driver(config: XmTwinConfig, context: BuildContext) -> XmTwinNeedleDriver:
