@@ -153,14 +153,12 @@ class TissueContact:
         S, E = np.meshgrid(s, e, indexing="xy")
         self._samples_u = np.column_stack([S.ravel(), E.ravel(), np.zeros(S.size)])
         self._n = len(self._samples_u)
-        # homogeneous face samples and, last, the face centre: X = samples · Tᵀ gives the
-        # points in B with a column of ones (for the velocity product below)
+        # homogeneous face samples and, last, the face centre (contact_kernel.face_contact)
         self._samples_h = np.vstack([np.column_stack([self._samples_u, np.ones(self._n)]),
                                      (0.0, 0.0, 0.0, 1.0)])
-        # [x, y, z, 1] ↦ [x, y, z, 1, f_a, f_b, ·]: the points and their skin-grid coordinates
-        # in one product (the last column receives f_a·f_b)
+        # [x, y, z, 1] ↦ [x, y, z, 1, f_a, f_b]: the points and their skin-grid coordinates
         self._lookup = phantom.skin_lookup
-        self._to_grid = np.zeros((4, 7))
+        self._to_grid = np.zeros((4, 6))
         self._to_grid[:, :4] = np.eye(4)
         self._to_grid[:, 4:6] = self._lookup.grid_map
         self._noise_buf = np.zeros((0, 3))

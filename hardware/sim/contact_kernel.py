@@ -42,7 +42,7 @@ def face_contact(T: FloatArray, samples_h: FloatArray, to_grid: FloatArray,
     Args:
         T: (4, 4) true ``T_B_U``.
         samples_h: (n + 1, 4) homogeneous face samples in U, the face centre last.
-        to_grid: (4, 7) ``[x, y, z, 1] ↦ [x, y, z, 1, f_a, f_b, ·]`` (the skin grid map).
+        to_grid: (4, 6) ``[x, y, z, 1] ↦ [x, y, z, 1, f_a, f_b]`` (the skin grid map).
         cells: (na·nb, 4, 3) each grid cell's bilinear coefficients of ``[m_x, m_y, z]`` in
             the features ``[1, f_a, f_b, f_a·f_b]``.
         na, nb: grid node counts; border_is_table: the grid's border is the bare table
@@ -60,7 +60,7 @@ def face_contact(T: FloatArray, samples_h: FloatArray, to_grid: FloatArray,
     """
     n1 = samples_h.shape[0]
     n = n1 - 1
-    # G = Tᵀ · to_grid: a face sample s (homogeneous, U) maps to s · G = [p_B, 1, f_a, f_b, ·]
+    # G = Tᵀ · to_grid: a face sample s (homogeneous, U) maps to s · G = [p_B, 1, f_a, f_b]
     G = np.empty((4, 6))
     for r in range(4):
         for c in range(6):
