@@ -7,9 +7,15 @@ from typing import Any
 
 import numpy as np
 
-from autobiopsy.calibration.apply import time_offset_s
+from autobiopsy.calibration.apply import (
+    record_states,
+    state_track,
+    time_offset_host_clock,
+    time_offset_s,
+)
 from autobiopsy.devices import Capability
 from autobiopsy.engine.steps.base import Step, StepContext
+from autobiopsy.errors import CalibrationError
 from autobiopsy.imaging import detections_to_points
 from autobiopsy.model import ContactSummary, MotionResult, Pose, UltrasoundFrame
 
@@ -66,9 +72,6 @@ def stamp_pose(ctx: StepContext, delta_s: float) -> tuple[UltrasoundFrame, Any, 
         CalibrationError: the calibration was made on the host clock but the frame or the
             arm's states carry no ``host_time_s``.
     """
-    from autobiopsy.calibration.apply import record_states, state_track, time_offset_host_clock
-    from autobiopsy.errors import CalibrationError
-
     arm, us = ctx.rig.one("arm"), ctx.rig.one("ultrasound")
     ctl = ctx.rig.get("controller")
     rec = state_track(arm)
